@@ -70,9 +70,7 @@ def _chain_groups(parents: list[int]) -> list[list[int]] | None:
     groups = [[0]]
     for chain in chains:
         n = len(chain)
-        cuts = list(range(0, n - 1, 2)) if n > 1 else [0]
-        if n > 1 and n % 2 == 1:
-            cuts = cuts[:-1]
+        cuts = list(range(0, n - 1, 2)) if n > 1 else [0]  # an odd chain's last group takes three
         for a, b in zip(cuts, cuts[1:] + [n]):
             groups.append(chain[a:b])
     return groups

@@ -1,0 +1,96 @@
+"""Subcommands that need a model: train, generate, bench (registered into ``modi``)."""
+from __future__ import annotations
+
+import json
+
+
+def cmd_train(args) -> int:
+    import torch
+
+    from .generator import ModelConfig
+    from .train import TrainConfig, Trainer
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+
+    mcfg = ModelConfig(arch=args.arch, scaler=args.scaler, n_inplace=args.inplace, width=args.width,
+                       n_mlp=args.n_mlp)
+    tcfg = TrainConfig(batch=args.batch, iters=args.iters, device=args.device, seed=args.seed,
+                       ckpt_every=args.ckpt_every, sample_every=args.sample_every, minutes=args.minutes,
+                       log_every=args.log_every)
+    trainer = Trainer(args.data, args.out, mcfg, tcfg, resume=args.resume, progress=not args.quiet)
+    if trainer.dist.main:
+        print(f"training on {trainer.device} x{trainer.dist.world}: {len(trainer.data)} windows, "
+              f"G {sum(p.numel() for p in trainer.G.parameters()) / 1e6:.2f} M params, "
+              f"W+ {trainer.G.n_latent} x {trainer.mcfg.latent_dim}, from iteration {trainer.iteration}")
+    trainer.run()
+    if trainer.dist.main:
+        print(f"checkpoint: {trainer.out / 'checkpoint.safetensors'} (iteration {trainer.iteration})")
+    return 0
+
+
+def cmd_generate(args) -> int:
+    from .generate import generate
+
+    out = generate(args.ckpt, args.out, n=args.n, seed=args.seed, truncation=args.truncation,
+                   clean_feet=args.clean_feet)
+    print(f"wrote {out['n']} motions to {args.out}: BVH files, {out['npz']}, {out['png']}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    if args.what == "render":
+        from explorer.render.bench import run_render_bench
+
+        res = run_render_bench()
+    else:
+        from .bench import run_model_bench
+
+        res = run_model_bench(args.ckpt, quick=args.quick)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        for k, v in res.items():
+            print(f"{k:28s} {v:.2f}" if isinstance(v, float) else f"{k:28s} {v}")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train", help="train the MoDi generator and discriminator")
+    p.add_argument("--data", required=True, help="dataset file from `modi data prepare`")
+    p.add_argument("--out", required=True, help="run folder (checkpoint, log.jsonl, losses.png, samples/)")
+    p.add_argument("--resume", action="store_true", help="continue exactly from RUN_DIR/checkpoint.safetensors")
+    p.add_argument("--iters", type=int, default=80_000)
+    p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--minutes", type=float, default=None, help="stop (with a checkpoint) after this wall time")
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, cuda:1 ...")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--ckpt-every", type=int, default=2000)
+    p.add_argument("--sample-every", type=int, default=2000)
+    p.add_argument("--log-every", type=int, default=10)
+    p.add_argument("--arch", choices=["skeleton", "non-skeleton"], default="skeleton",
+                   help="ablation: plain 2-D convs on the entity x time grid")
+    p.add_argument("--scaler", choices=["conv", "pool"], default="conv",
+                   help="ablation: skeleton pooling/unpooling instead of the convolutional scaler")
+    p.add_argument("--inplace", type=int, default=2, help="in-place convs per level (ablation: 1)")
+    p.add_argument("--width", type=float, default=1.0, help="channel width multiplier")
+    p.add_argument("--n-mlp", type=int, default=8, help="mapping network depth")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("generate", help="sample motions: BVH files, latents/joints npz and a contact sheet")
+    p.add_argument("--ckpt", default=None, help="checkpoint (default: the shipped assets/ model)")
+    p.add_argument("--n", type=int, default=16)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--truncation", type=float, default=1.0)
+    p.add_argument("--clean-feet", action="store_true", help="IK foot-contact clean-up")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_generate)
+
+    p = sub.add_parser("bench", help="benchmarks: the generator/training (default) or the renderer")
+    p.add_argument("what", nargs="?", choices=["model", "render"], default="model")
+    p.add_argument("--ckpt", default=None, help="checkpoint to time (default: a fresh default-size model)")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_bench)

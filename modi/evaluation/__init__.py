@@ -1,0 +1,1 @@
+"""Evaluation: feature-space generation metrics and motion plausibility measures."""

@@ -1,0 +1,344 @@
+"""``modi train``: MoDi GAN training (reference §5) with exact resume, atomic checkpoints,
+JSONL logs, loss curves, sample BVHs and contact sheets; data-parallel under ``torchrun``.
+
+Data parallelism all-reduces gradients explicitly (as StyleGAN2-ADA does) instead of wrapping
+the networks in DistributedDataParallel: DDP's reducer does not support the double-backward
+passes of the lazy R1 and path-length regularisers.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import signal
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .checkpoint import load_checkpoint, optimizer_from_flat, optimizer_to_flat, prefixed, save_checkpoint, unprefixed
+from .data import Dataset, load_dataset
+from .discriminator import Discriminator
+from .errors import CheckpointError
+from .generator import Generator, ModelConfig
+from .losses import d_logistic, foot_losses, foot_skate_per_sample, g_nonsaturating, path_length_penalty, r1_penalty
+from .model import Model, topology_for
+from .motion import clip_to_bvh
+
+
+@dataclass
+class TrainConfig:
+    batch: int = 16
+    iters: int = 80_000
+    g_lr: float = 0.002
+    d_lr: float = 0.002
+    r1: float = 10.0
+    d_reg_every: int = 16
+    g_reg_every: int = 4
+    path_regularize: float = 2.0
+    path_batch_shrink: int = 2
+    mixing: float = 0.9
+    foot_weight: float = 1.0
+    encourage_weight: float = 0.01
+    ema_decay: float = 0.5 ** (32 / 10_000)
+    ckpt_every: int = 2000
+    sample_every: int = 2000
+    log_every: int = 10
+    seed: int = 0
+    device: str = "auto"
+    minutes: float | None = None   # stop (and checkpoint) after this wall time
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+class Distributed:
+    """torchrun environment (WORLD_SIZE/RANK/LOCAL_RANK) or a single process."""
+
+    def __init__(self, device: torch.device):
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        if self.world > 1 and not torch.distributed.is_initialized():
+            backend = "nccl" if device.type == "cuda" else "gloo"
+            torch.distributed.init_process_group(backend)
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def average_grads(self, module: torch.nn.Module) -> None:
+        if self.world == 1:
+            return
+        grads = [p.grad for p in module.parameters() if p.grad is not None]
+        if not grads:
+            return
+        flat = torch.cat([g.reshape(-1) for g in grads])
+        torch.distributed.all_reduce(flat)
+        flat /= self.world
+        offset = 0
+        for g in grads:
+            g.copy_(flat[offset:offset + g.numel()].view_as(g))
+            offset += g.numel()
+
+    def broadcast(self, module: torch.nn.Module) -> None:
+        if self.world > 1:
+            for t in list(module.parameters()) + list(module.buffers()):
+                torch.distributed.broadcast(t.data, 0)
+
+    def check_in_sync(self, module: torch.nn.Module) -> None:
+        """Raise if replicas drifted apart (they must stay identical under gradient averaging)."""
+        if self.world == 1:
+            return
+        total = torch.stack([p.detach().double().sum() for p in module.parameters()]).sum().reshape(1)
+        lo, hi = total.clone(), total.clone()
+        torch.distributed.all_reduce(lo, op=torch.distributed.ReduceOp.MIN)
+        torch.distributed.all_reduce(hi, op=torch.distributed.ReduceOp.MAX)
+        if float(hi - lo) > 1e-6 * max(1.0, abs(float(hi))):
+            raise RuntimeError(f"data-parallel replicas diverged (parameter sums {float(lo)} vs {float(hi)})")
+
+    def mean(self, value: float) -> float:
+        if self.world == 1:
+            return value
+        t = torch.tensor([value], dtype=torch.float64)
+        torch.distributed.all_reduce(t)
+        return float(t) / self.world
+
+
+class Trainer:
+    def __init__(self, data_path, out_dir: str, model_cfg: ModelConfig | None = None,
+                 train_cfg: TrainConfig | None = None, resume: bool = False, progress: bool = True):
+        self.out = Path(out_dir)
+        self.progress = progress
+        ckpt = self.out / "checkpoint.safetensors"
+        resume_state = None
+        if resume:
+            if not ckpt.exists():
+                raise CheckpointError(f"{ckpt}: nothing to resume (no checkpoint in {out_dir})")
+            resume_state = load_checkpoint(ckpt)
+            meta = resume_state[1]
+            model_cfg = ModelConfig.from_dict(meta["config"])
+            saved = TrainConfig.from_dict(meta["train"])
+            if train_cfg is not None:  # allow extending the run / changing the time budget only
+                saved.iters, saved.minutes = train_cfg.iters, train_cfg.minutes
+            train_cfg = saved
+        self.mcfg = model_cfg or ModelConfig()
+        self.tcfg = train_cfg or TrainConfig()
+        self.device = resolve_device(self.tcfg.device)
+        self.dist = Distributed(self.device)
+        ds = data_path if isinstance(data_path, Dataset) else load_dataset(data_path)
+        if resume_state is not None and ds.skeleton.signature() != json.dumps(
+                [resume_state[1]["skeleton"]["names"], resume_state[1]["skeleton"]["parents"]]):
+            raise CheckpointError(f"{ckpt}: checkpoint was trained on another skeleton than {data_path}")
+        self.skeleton, self.normalizer = ds.skeleton, ds.normalizer
+        self.data = torch.as_tensor(ds.normalizer.normalize(ds.train)).float().to(self.device)
+        self.data_path = "<in-memory>" if isinstance(data_path, Dataset) else str(data_path)
+        top = topology_for(self.mcfg, self.skeleton)
+        torch.manual_seed(self.tcfg.seed)
+        self.G = Generator(self.mcfg, top).to(self.device)
+        self.D = Discriminator(self.mcfg, top).to(self.device)
+        self.G_ema = copy.deepcopy(self.G).eval().requires_grad_(False)
+        g_ratio = self.tcfg.g_reg_every / (self.tcfg.g_reg_every + 1)
+        d_ratio = self.tcfg.d_reg_every / (self.tcfg.d_reg_every + 1)
+        self.opt_g = torch.optim.Adam(self.G.parameters(), lr=self.tcfg.g_lr * g_ratio,
+                                      betas=(0.0, 0.99 ** g_ratio))
+        self.opt_d = torch.optim.Adam(self.D.parameters(), lr=self.tcfg.d_lr * d_ratio,
+                                      betas=(0.0, 0.99 ** d_ratio))
+        self.mean_path = torch.zeros((), device=self.device)
+        self.iteration = 0
+        self.elapsed = 0.0
+        if resume_state is not None:
+            self._restore(*resume_state)
+        else:
+            torch.manual_seed(self.tcfg.seed + 1000 * self.dist.rank)
+        self.dist.broadcast(self.G)
+        self.dist.broadcast(self.D)
+        self.sample_z = torch.randn(8, self.mcfg.latent_dim, generator=torch.Generator().manual_seed(1234))
+
+    # --- one iteration ---------------------------------------------------------------------------
+    def _latents(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """W+ (n, L, D) with style mixing (prob ``mixing``), as a leaf usable for path length."""
+        d = self.mcfg.latent_dim
+        z1 = torch.randn(n, d, device=self.device)
+        w = self.G.broadcast(self.G.mapping(z1))
+        if torch.rand(()) < self.tcfg.mixing:
+            z2 = torch.randn(n, d, device=self.device)
+            cross = int(torch.randint(1, self.G.n_latent, ()))
+            w = self.G.mix(w, self.G.mapping(z2), cross)
+        return w, z1
+
+    def _real_batch(self) -> torch.Tensor:
+        idx = torch.randint(0, len(self.data), (self.tcfg.batch,))
+        return self.data[idx.to(self.device)]
+
+    def step(self) -> dict:
+        c, it = self.tcfg, self.iteration
+        logs: dict = {"iter": it}
+        # Discriminator.
+        self.G.requires_grad_(False)
+        self.D.requires_grad_(True)
+        real = self._real_batch()
+        with torch.no_grad():
+            fake = self.G.synthesis(self._latents(c.batch)[0])
+        d_loss = d_logistic(self.D(real), self.D(fake))
+        self.opt_d.zero_grad(set_to_none=True)
+        d_loss.backward()
+        logs["d"] = float(d_loss.detach())
+        if it % c.d_reg_every == 0:
+            real_r = real.detach().requires_grad_(True)
+            real_logits = self.D(real_r)
+            r1 = r1_penalty(real_logits, real_r)
+            (c.r1 / 2 * r1 * c.d_reg_every + 0 * real_logits[0]).backward()
+            logs["r1"] = float(r1.detach())
+        self.dist.average_grads(self.D)
+        self.opt_d.step()
+        # Generator.
+        self.G.requires_grad_(True)
+        self.D.requires_grad_(False)
+        fake = self.G.synthesis(self._latents(c.batch)[0])
+        g_loss = g_nonsaturating(self.D(fake))
+        skate, encourage = foot_losses(fake, self.normalizer, self.skeleton)
+        total = g_loss + c.foot_weight * skate + c.encourage_weight * encourage
+        self.opt_g.zero_grad(set_to_none=True)
+        total.backward()
+        logs.update(g=float(g_loss.detach()), foot=float(skate.detach()), encourage=float(encourage.detach()))
+        if it % c.g_reg_every == 0:
+            n = max(1, c.batch // c.path_batch_shrink)
+            w, _ = self._latents(n)
+            w = w.detach().requires_grad_(True)
+            motion = self.G.synthesis(w)
+            pl, lengths, self.mean_path = path_length_penalty(motion, w, self.mean_path)
+            self.mean_path = self.mean_path.detach()
+            (c.path_regularize * c.g_reg_every * pl + 0 * motion[0, 0, 0, 0]).backward()
+            logs["path"] = float(pl.detach())
+            logs["path_length"] = float(lengths.detach().mean())
+        self.dist.average_grads(self.G)
+        self.opt_g.step()
+        with torch.no_grad():
+            for pe, p in zip(self.G_ema.parameters(), self.G.parameters()):
+                pe.lerp_(p, 1.0 - c.ema_decay)
+        self.iteration += 1
+        return logs
+
+    # --- checkpoints ---------------------------------------------------------------------------
+    def checkpoint_meta(self) -> dict:
+        return {
+            "config": self.mcfg.to_dict(), "train": asdict(self.tcfg), "skeleton": self.skeleton.to_dict(),
+            "normalizer": self.normalizer.to_dict(), "iteration": self.iteration, "elapsed_s": self.elapsed,
+            "data": self.data_path, "n_latent": self.G.n_latent,
+        }
+
+    def save(self, path: Path | None = None) -> Path:
+        path = path or self.out / "checkpoint.safetensors"
+        tensors = {}
+        tensors.update(prefixed(self.G.state_dict(), "g"))
+        tensors.update(prefixed(self.D.state_dict(), "d"))
+        tensors.update(prefixed(self.G_ema.state_dict(), "g_ema"))
+        tg, info_g = optimizer_to_flat(self.opt_g, "opt_g")
+        td, info_d = optimizer_to_flat(self.opt_d, "opt_d")
+        tensors.update(tg)
+        tensors.update(td)
+        tensors["rng_torch"] = torch.get_rng_state()
+        tensors["mean_path"] = self.mean_path.reshape(1).cpu()
+        tensors["w_avg"] = self.G_ema.mean_latent(4096).cpu()
+        meta = self.checkpoint_meta()
+        meta["opt_g"], meta["opt_d"] = info_g, info_d
+        save_checkpoint(path, tensors, meta)
+        return path
+
+    def _restore(self, tensors: dict, meta: dict) -> None:
+        try:
+            self.G.load_state_dict(unprefixed(tensors, "g"))
+            self.D.load_state_dict(unprefixed(tensors, "d"))
+            self.G_ema.load_state_dict(unprefixed(tensors, "g_ema"))
+            optimizer_from_flat(self.opt_g, tensors, meta["opt_g"], "opt_g")
+            optimizer_from_flat(self.opt_d, tensors, meta["opt_d"], "opt_d")
+        except (RuntimeError, KeyError, ValueError) as exc:
+            raise CheckpointError(f"checkpoint does not fit this model: {exc}") from exc
+        torch.set_rng_state(tensors["rng_torch"].to(torch.uint8).cpu())
+        self.mean_path = tensors["mean_path"].reshape(()).to(self.device)
+        self.iteration = int(meta["iteration"])
+        self.elapsed = float(meta.get("elapsed_s", 0.0))
+
+    # --- samples -------------------------------------------------------------------------------
+    @torch.no_grad()
+    def write_samples(self) -> dict:
+        from .bvh import write_bvh
+        from .plots import contact_sheet, loss_curves
+
+        model = Model(self.G_ema, self.skeleton, self.normalizer, self.G_ema.mean_latent(1024), {}, None)
+        raw = model.synthesize_raw(model.map(self.sample_z.to(self.device)))
+        batch = model.decode(raw)
+        folder = self.out / "samples" / f"iter_{self.iteration:06d}"
+        folder.mkdir(parents=True, exist_ok=True)
+        for i in range(min(4, len(batch))):
+            write_bvh(folder / f"sample_{i}.bvh", clip_to_bvh(model.clip(batch, i), self.skeleton))
+        contact_sheet(batch.joints, self.skeleton.parents, batch.contacts, self.skeleton.feet,
+                      self.out / "samples" / f"sheet_{self.iteration:06d}.png")
+        if (self.out / "log.jsonl").exists():
+            loss_curves(self.out / "log.jsonl", self.out / "losses.png")
+        skate = foot_skate_per_sample(raw.double().cpu(), self.skeleton) * self.skeleton.unit_to_metre * 100
+        c = batch.raw[:, self.skeleton.num_joints + 1:self.skeleton.num_joints + 3, 0]
+        return {"sample_skate_cm_s": float(skate.mean()), "contact_raw_min": float(c.min()),
+                "contact_raw_max": float(c.max()), "nan": bool(np.isnan(batch.raw).any())}
+
+    # --- loop ----------------------------------------------------------------------------------
+    def run(self) -> None:
+        c = self.tcfg
+        main = self.dist.main
+        if main:
+            self.out.mkdir(parents=True, exist_ok=True)
+        log = open(self.out / "log.jsonl", "a") if main else None
+        stop = {"flag": False}
+
+        def on_sigint(sig, frame):
+            stop["flag"] = True
+
+        old = signal.signal(signal.SIGINT, on_sigint) if main else None
+        bar = tqdm(total=c.iters, initial=self.iteration, disable=not (self.progress and main), unit="it",
+                   dynamic_ncols=True)
+        start, start_elapsed = time.perf_counter(), self.elapsed
+        try:
+            if self.iteration == 0 and main:
+                self._report(log, self.write_samples() | {"iter": 0})
+            while self.iteration < c.iters and not stop["flag"]:
+                logs = self.step()
+                self.elapsed = start_elapsed + time.perf_counter() - start
+                bar.update(1)
+                if main and (self.iteration % c.log_every == 0 or self.iteration == 1):
+                    logs["elapsed_s"] = round(self.elapsed, 2)
+                    log.write(json.dumps(logs) + "\n")
+                    log.flush()
+                    bar.set_postfix({k: f"{logs[k]:.3f}" for k in ("d", "g", "foot") if k in logs})
+                if main and self.iteration % c.ckpt_every == 0:
+                    self.save()
+                if main and self.iteration % c.sample_every == 0:
+                    self._report(log, self.write_samples() | {"iter": self.iteration})
+                if c.minutes is not None and self.elapsed - start_elapsed > c.minutes * 60:
+                    break
+        finally:
+            bar.close()
+            self.dist.check_in_sync(self.G)
+            if main:
+                self.save()
+                self._report(log, self.write_samples() | {"iter": self.iteration})
+                log.close()
+                signal.signal(signal.SIGINT, old)
+                if stop["flag"]:
+                    print(f"interrupted: checkpoint saved at iteration {self.iteration} in {self.out}")
+
+    def _report(self, log, stats: dict) -> None:
+        stats = {"kind": "samples", **stats}
+        log.write(json.dumps(stats) + "\n")
+        log.flush()

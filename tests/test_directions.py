@@ -1,0 +1,79 @@
+import numpy as np
+import pytest
+
+from modi.directions import (Direction, cosine_matrix, fit_direction, load_directions,
+                             orthogonalize, save_directions)
+from modi.errors import ModiError
+
+
+def _planted(n=4000, d=64, noise=0.1, seed=0, mean=0.0):
+    rng = np.random.default_rng(seed)
+    w = rng.standard_normal((n, d)) + mean
+    n_true = rng.standard_normal(d)
+    n_true /= np.linalg.norm(n_true)
+    return w, w @ n_true + noise * rng.standard_normal(n), n_true
+
+
+@pytest.mark.parametrize("method", ["linear_svc", "svc"])
+def test_recovers_planted_direction(method):
+    w, s, n_true = _planted(mean=3.0)  # non-zero latent mean: offset must absorb it
+    d = fit_direction(w, s, attr="x", method=method)
+    assert d.normal.dtype == np.float32 and d.normal.shape == (64,)
+    assert np.linalg.norm(d.normal) == pytest.approx(1.0, abs=1e-6)
+    assert float(d.normal @ n_true) > 0.95
+    assert d.val_accuracy > 0.9 and d.remaining_accuracy > 0.8
+    assert d.n_train == 2 * 560 and d.attr == "x"
+    # the boundary sits near the score midpoint, in latent coordinates
+    mid = d.metadata["score_midpoint"]
+    assert abs(d.offset + mid) < 0.1 * (s.max() - s.min())
+    assert np.mean((d.distance(w) > 0) == (s >= mid)) > 0.9
+
+
+def test_direction_sign_follows_scores():
+    w, s, n_true = _planted(n=1000, d=16)
+    assert float(fit_direction(w, -s).normal @ n_true) < -0.9
+
+
+def test_fit_errors():
+    with pytest.raises(ModiError):
+        fit_direction(np.zeros((10, 4)), np.ones(10))
+    with pytest.raises(ModiError):
+        fit_direction(np.zeros((10, 4)), np.arange(9.0))
+
+
+def test_orthogonalize_and_cosines():
+    rng = np.random.default_rng(1)
+    mk = lambda v: Direction(v.astype(np.float32) / np.linalg.norm(v), 0.0, 1.0, 1.0, 10, "a")
+    a, b, c = (mk(rng.standard_normal(32)) for _ in range(3))
+    b2 = mk(b.normal + 0.5 * a.normal)  # overlapping others
+    o = orthogonalize(c, [a, b2])
+    assert abs(float(o.normal @ a.normal)) < 1e-6 and abs(float(o.normal @ b2.normal)) < 1e-6
+    assert np.linalg.norm(o.normal) == pytest.approx(1.0, abs=1e-6)
+    assert o.metadata["orthogonal_to"] == ["a", "a"]
+    with pytest.raises(ModiError):
+        orthogonalize(a, [a])
+    m = cosine_matrix([a, b, o])
+    assert m.shape == (3, 3) and np.allclose(np.diag(m), 1.0)
+    assert np.allclose(m, m.T) and abs(m[0, 2]) < 1e-6
+
+
+def test_save_load_round_trip(tmp_path):
+    w, s, _ = _planted(n=600, d=16)
+    dirs = {"speed": fit_direction(w, s, attr="root_speed"),
+            "lift": fit_direction(w, -s, ratio=100, attr="grad")}
+    dirs["lift"].metadata["note"] = {"nested": [1, 2]}
+    path = tmp_path / "sub" / "dirs.safetensors"
+    save_directions(path, dirs)
+    save_directions(path, dirs)  # overwrite in place
+    assert [p.name for p in path.parent.iterdir()] == ["dirs.safetensors"]  # no temp left
+    back = load_directions(path)
+    assert set(back) == set(dirs)
+    for k, d in dirs.items():
+        e = back[k]
+        assert np.array_equal(e.normal, d.normal) and e.offset == d.offset
+        assert (e.val_accuracy, e.n_train, e.attr) == (d.val_accuracy, d.n_train, d.attr)
+        assert e.metadata == d.metadata
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"\x10\x00garbage")
+    with pytest.raises(ModiError, match="bad.safetensors"):
+        load_directions(bad)

@@ -1,0 +1,168 @@
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from modi.data import prepare
+from modi.discriminator import Discriminator
+from modi.errors import CheckpointError
+from modi.generator import Generator, ModelConfig
+from modi.hierarchy import build_hierarchy
+from modi.model import Model, topology_for
+from modi.nn.topology import skeleton_topology
+from modi.skeleton import Skeleton
+from modi.train import TrainConfig, Trainer
+from synth import walk_text
+from test_skeleton import BANDAI_PARENTS
+
+SMALL = dict(width=0.25, latent_dim=32, n_mlp=2)
+TOP = skeleton_topology(build_hierarchy(BANDAI_PARENTS, (15, 19)))
+
+
+def test_generator_shapes_at_every_level_and_wplus_usage():
+    torch.manual_seed(0)
+    cfg = ModelConfig(**SMALL)
+    G = Generator(cfg, TOP)
+    assert G.n_latent == 14
+    wplus = G.broadcast(G.mapping(torch.randn(3, 32))).detach().requires_grad_(True)
+    motion, levels = G.synthesis(wplus, return_levels=True)
+    assert [tuple(m.shape) for m in levels] == [(3, e, 4, t) for e, t in zip([5, 6, 10, 14, 24], [4, 8, 16, 32, 64])]
+    assert motion.shape == (3, 24, 4, 64)
+    motion.square().sum().backward()
+    per_slot = wplus.grad.abs().sum(dim=(0, 2))
+    assert (per_slot > 0).all(), f"every W+ slot drives something: {per_slot.tolist()}"
+    for name, p in G.named_parameters():
+        if not name.startswith("style."):  # mapping is bypassed when feeding W+ directly
+            assert p.grad is not None and p.grad.abs().sum() > 0, name
+
+
+def test_every_generator_and_discriminator_parameter_gets_gradient():
+    torch.manual_seed(1)
+    cfg = ModelConfig(**SMALL)
+    G, D = Generator(cfg, TOP), Discriminator(cfg, TOP)
+    logits = D(G(torch.randn(4, 32)))
+    assert logits.shape == (4,)
+    logits.sum().backward()
+    for net in (G, D):
+        for name, p in net.named_parameters():
+            assert p.grad is not None and torch.isfinite(p.grad).all() and p.grad.abs().sum() > 0, name
+
+
+def test_truncation_mixing_and_input_spaces():
+    torch.manual_seed(2)
+    G = Generator(ModelConfig(**SMALL), TOP).eval()
+    z = torch.randn(2, 32)
+    w = G.mapping(z)
+    w_avg = G.mean_latent(256)
+    with torch.no_grad():
+        assert torch.allclose(G(z), G(w, input_space="w"), atol=1e-6)
+        assert torch.allclose(G(z, truncation=0.0, mean_w=w_avg), G(w_avg.expand(2, -1), input_space="w"), atol=1e-5)
+        mixed = G.mix(w[:1], w[1:], 5)
+        assert torch.equal(mixed[0, :5], G.broadcast(w[:1])[0, :5]) and torch.equal(mixed[0, 5:], G.broadcast(w[1:])[0, 5:])
+    with pytest.raises(ValueError):
+        G.broadcast(torch.randn(2, 3, 32))
+
+
+@pytest.mark.parametrize("kw", [dict(arch="non-skeleton"), dict(scaler="pool"), dict(n_inplace=1)])
+def test_ablation_variants_run(kw):
+    torch.manual_seed(3)
+    cfg = ModelConfig(**SMALL, **kw)
+    top = topology_for(cfg, Skeleton(["Hips"] + [f"j{i}" for i in range(1, 21)], BANDAI_PARENTS,
+                                     np.ones((21, 3)), (15, 19)))
+    G, D = Generator(cfg, top), Discriminator(cfg, top)
+    out = G(torch.randn(2, 32))
+    assert out.shape == (2, 24, 4, 64)
+    D(out).sum().backward()
+    if kw.get("n_inplace") == 1:
+        assert G.n_latent == 2 + 4 * 2
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny")
+    src = root / "clips"
+    src.mkdir()
+    for i in range(6):
+        (src / f"walk_{i}.bvh").write_text(walk_text(n_frames=130, seed=i, turn=0.3 * i))
+    out = root / "tiny.npz"
+    prepare([str(src)], str(out), workers=1, progress=False)
+    return out
+
+
+def small_trainer(data, out, resume=False, **tc):
+    cfg = TrainConfig(batch=4, iters=tc.pop("iters", 4), ckpt_every=1000, sample_every=1000, log_every=1,
+                      d_reg_every=2, g_reg_every=2, device="cpu", **tc)
+    return Trainer(str(data), str(out), ModelConfig(**SMALL), cfg, resume=resume, progress=False)
+
+
+def test_training_smoke_run_writes_everything(tiny_dataset, tmp_path):
+    tr = small_trainer(tiny_dataset, tmp_path / "run", iters=3)
+    tr.run()
+    run = tmp_path / "run"
+    assert (run / "checkpoint.safetensors").exists() and (run / "losses.png").exists()
+    lines = (run / "log.jsonl").read_text().splitlines()
+    assert any('"r1"' in line for line in lines) and any('"path"' in line for line in lines)
+    assert list((run / "samples").glob("sheet_*.png")) and list((run / "samples").rglob("*.bvh"))
+    model = Model.load(run / "checkpoint.safetensors")
+    batch = model.synthesize(model.sample_w([1, 2], truncation=0.7))
+    assert batch.joints.shape == (2, 64, 21, 3) and np.isfinite(batch.joints).all()
+    assert ((batch.contacts >= 0) & (batch.contacts <= 1)).all()
+
+
+def test_resume_continues_exactly(tiny_dataset, tmp_path):
+    torch.set_num_threads(1)
+    full = small_trainer(tiny_dataset, tmp_path / "full", iters=6)
+    full_logs = [full.step() for _ in range(6)]
+    first = small_trainer(tiny_dataset, tmp_path / "split", iters=6)
+    for _ in range(3):
+        first.step()
+    first.save()
+    second = small_trainer(tiny_dataset, tmp_path / "split", resume=True, iters=6)
+    assert second.iteration == 3
+    resumed = [second.step() for _ in range(3)]
+    for a, b in zip(full_logs[3:], resumed):
+        for k in ("d", "g", "foot"):
+            assert a[k] == pytest.approx(b[k], rel=1e-6, abs=1e-7), (k, a, b)
+
+
+def test_bad_checkpoints_give_clear_errors(tiny_dataset, tmp_path):
+    tr = small_trainer(tiny_dataset, tmp_path / "run", iters=1)
+    path = tr.save()
+    raw = path.read_bytes()
+    cut = tmp_path / "cut.safetensors"
+    cut.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(CheckpointError, match="cut.safetensors"):
+        Model.load(cut)
+    with pytest.raises(CheckpointError, match="no such"):
+        Model.load(tmp_path / "missing.safetensors")
+    # a dataset with another skeleton cannot resume this checkpoint
+    other = tmp_path / "other"
+    other.mkdir()
+    for i in range(3):
+        text = walk_text(n_frames=100, seed=i).replace("Toes_L", "Toe_L")
+        (other / f"o{i}.bvh").write_text(text)
+    prepare([str(other)], str(tmp_path / "other.npz"), workers=1, progress=False)
+    with pytest.raises(CheckpointError, match="skeleton"):
+        small_trainer(tmp_path / "other.npz", tmp_path / "run", resume=True)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_process_data_parallel_smoke(tiny_dataset, tmp_path):
+    env = dict(os.environ, OMP_NUM_THREADS="1", MASTER_ADDR="127.0.0.1")
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", f"--master_port={_free_port()}",
+           "-m", "modi.cli", "train", "--data", str(tiny_dataset), "--out", str(tmp_path / "ddp"), "--iters", "2",
+           "--batch", "4", "--width", "0.25", "--n-mlp", "2", "--device", "cpu", "--quiet", "--threads", "1"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-4000:]
+    assert "x2" in res.stdout
+    assert (tmp_path / "ddp" / "checkpoint.safetensors").exists()
