@@ -39,7 +39,7 @@ def _timed(fn, repeats: int, warmup: int = 2) -> float:
     return float(np.median(times))
 
 
-def run_model_bench(ckpt: str | None = None, quick: bool = False, device: str = "auto") -> dict:
+def run_model_bench(ckpt: str | None = None, quick: bool = False, device: str = "auto", config=None) -> dict:
     """Times the generator (mapping + synthesis, no grad) and one full training iteration.
 
     Without ``ckpt`` a default-size model is built on the synthetic humanoid (same skeleton shape
@@ -56,7 +56,7 @@ def run_model_bench(ckpt: str | None = None, quick: bool = False, device: str = 
         model = Model.load(ckpt, device=str(dev))
         cfg = model.G.cfg
     else:
-        cfg = ModelConfig()
+        cfg = config or ModelConfig()
         torch.manual_seed(0)
         G = build_generator(cfg, ds.skeleton).to(dev)
         model = Model(G, ds.skeleton, ds.normalizer, G.mean_latent(512))

@@ -93,3 +93,21 @@ def optimizer_from_flat(opt: torch.optim.Optimizer, tensors: dict, info: dict, p
         pid, name = key.split(".", 1)
         state.setdefault(int(pid), {})[name] = v
     opt.load_state_dict({"state": state, "param_groups": info["param_groups"]})
+
+
+def export_generator(src, dst, half: bool = True, extra_meta: dict | None = None) -> dict:
+    """Write a small inference checkpoint: EMA generator weights (fp16 by default), w̄ and the
+    config/skeleton/statistics metadata; training state (D, optimisers, RNG) is dropped."""
+    tensors, meta = load_checkpoint(src)
+    keep = {k: v for k, v in tensors.items() if k.startswith("g_ema.") or k == "w_avg"}
+    if not any(k.startswith("g_ema.") for k in keep):
+        raise CheckpointError(f"{src}: holds no generator (g_ema) weights")
+    if half:
+        keep = {k: (v.half() if v.is_floating_point() and k != "w_avg" else v) for k, v in keep.items()}
+    out_meta = {k: meta[k] for k in ("config", "skeleton", "normalizer", "iteration", "elapsed_s", "data", "n_latent",
+                                     "train") if k in meta}
+    out_meta["exported_from"] = str(src)
+    out_meta["precision"] = "float16" if half else "float32"
+    out_meta.update(extra_meta or {})
+    save_checkpoint(dst, keep, out_meta)
+    return out_meta

@@ -55,6 +55,17 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from pathlib import Path
+
+    from .checkpoint import export_generator
+
+    meta = export_generator(args.ckpt, args.out, half=not args.float32)
+    size = Path(args.out).stat().st_size / 1e6
+    print(f"wrote {args.out} ({size:.1f} MB, {meta['precision']}, iteration {meta.get('iteration')})")
+    return 0
+
+
 def register(sub) -> None:
     p = sub.add_parser("train", help="train the MoDi generator and discriminator")
     p.add_argument("--data", required=True, help="dataset file from `modi data prepare`")
@@ -87,6 +98,12 @@ def register(sub) -> None:
     p.add_argument("--clean-feet", action="store_true", help="IK foot-contact clean-up")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_generate)
+
+    p = sub.add_parser("export", help="small inference checkpoint (EMA generator, fp16) from a training run")
+    p.add_argument("--ckpt", required=True, help="training checkpoint (RUN_DIR/checkpoint.safetensors)")
+    p.add_argument("--out", required=True, help="e.g. assets/default.safetensors")
+    p.add_argument("--float32", action="store_true", help="keep float32 weights")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("bench", help="benchmarks: the generator/training (default) or the renderer")
     p.add_argument("what", nargs="?", choices=["model", "render"], default="model")

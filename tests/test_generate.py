@@ -1,0 +1,69 @@
+import json
+
+import numpy as np
+import pytest
+
+from modi.bvh import read_bvh
+from modi.cli import main
+from modi.generator import ModelConfig
+from modi.model import Model
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory):
+    from test_model import small_trainer
+    from modi.data import prepare
+    from synth import walk_text
+
+    root = tmp_path_factory.mktemp("gen")
+    src = root / "clips"
+    src.mkdir()
+    for i in range(4):
+        (src / f"w{i}.bvh").write_text(walk_text(n_frames=100, seed=i))
+    prepare([str(src)], str(root / "d.npz"), workers=1, progress=False)
+    tr = small_trainer(root / "d.npz", root / "run", iters=1)
+    tr.step()
+    return tr.save()
+
+
+def test_generate_is_deterministic_and_writes_bvh_npz_png(tiny_ckpt, tmp_path):
+    for out in ("a", "b"):
+        assert main(["generate", "--ckpt", str(tiny_ckpt), "--n", "3", "--seed", "7", "--truncation", "0.7",
+                     "--out", str(tmp_path / out)]) == 0
+    a, b = np.load(tmp_path / "a" / "motions.npz"), np.load(tmp_path / "b" / "motions.npz")
+    np.testing.assert_array_equal(a["joints"], b["joints"])
+    files = sorted((tmp_path / "a").glob("*.bvh"))
+    assert len(files) == 3 and (tmp_path / "a" / "contact_sheet.png").stat().st_size > 1000
+    data = read_bvh(files[0])
+    assert data.num_frames == 64 and data.fps == pytest.approx(30.0)
+
+
+def test_clean_feet_option(tiny_ckpt, tmp_path):
+    assert main(["generate", "--ckpt", str(tiny_ckpt), "--n", "2", "--clean-feet", "--out", str(tmp_path)]) == 0
+    assert len(list(tmp_path.glob("*.bvh"))) == 2
+
+
+def test_export_half_precision_loads(tiny_ckpt, tmp_path):
+    out = tmp_path / "small.safetensors"
+    assert main(["export", "--ckpt", str(tiny_ckpt), "--out", str(out)]) == 0
+    assert out.stat().st_size < tiny_ckpt.stat().st_size / 3
+    full, small = Model.load(tiny_ckpt), Model.load(out)
+    a = full.synthesize(full.sample_w([1]))
+    b = small.synthesize(small.sample_w([1]))
+    assert np.abs(a.joints - b.joints).max() < 0.05  # metres; fp16 weights
+
+
+def test_bench_json_keys(capsys):
+    from modi.bench import run_model_bench
+
+    res = run_model_bench(quick=True, config=ModelConfig(width=0.25, latent_dim=32, n_mlp=2))
+    for key in ("device", "g_latency_b1_ms", "g_forward_b16_ms", "g_throughput_b64_per_s", "train_iter_b16_s",
+                "peak_rss_mb"):
+        assert key in res
+    assert res["g_latency_b1_ms"] > 0 and res["train_iter_b16_s"] > 0
+    json.dumps(res)
+
+
+def test_missing_checkpoint_is_a_clear_error(tmp_path, capsys):
+    assert main(["generate", "--ckpt", str(tmp_path / "nope.safetensors"), "--out", str(tmp_path)]) == 2
+    assert "not found" in capsys.readouterr().err
