@@ -11,6 +11,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from .atomic import atomic_path
 from .errors import CheckpointError
 
 FORMAT = "modi-checkpoint/1"
@@ -18,12 +19,9 @@ FORMAT = "modi-checkpoint/1"
 
 def save_checkpoint(path, tensors: dict[str, torch.Tensor], meta: dict) -> None:
     """Write atomically (temp file in the same folder + rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
     flat = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
-    save_file(flat, str(tmp), metadata={"format": FORMAT, "meta": json.dumps(meta)})
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        save_file(flat, str(tmp), metadata={"format": FORMAT, "meta": json.dumps(meta)})
 
 
 def load_checkpoint(path, device: str | torch.device = "cpu") -> tuple[dict[str, torch.Tensor], dict]:

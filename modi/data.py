@@ -20,6 +20,7 @@ from typing import Iterator
 import numpy as np
 from tqdm import tqdm
 
+from .atomic import atomic_path
 from .bvh import read_bvh_bytes
 from .errors import DataError, ModiError
 from .motion import bvh_to_clip, clip_to_representation, rebase_window, windows
@@ -258,12 +259,8 @@ def _content_labels(clip_names, labels, label_names):
 
 
 def save_npz_atomic(path, arrays: dict) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
-    os.replace(tmp, path)
 
 
 @dataclass

@@ -7,8 +7,6 @@ high-score from low-score latent codes; G(w + α n̂) should raise the attribute
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -16,6 +14,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from modi.atomic import atomic_write_bytes
 from modi.errors import ModiError
 
 __all__ = ["Direction", "fit_direction", "orthogonalize", "cosine_matrix",
@@ -160,20 +159,6 @@ def cosine_matrix(directions: Sequence[Direction]) -> np.ndarray:
     return m @ m.T
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_directions(path, directions: Mapping[str, Direction]) -> None:
     """Write {name: Direction} as one .safetensors file, atomically (temp + os.replace).
 
@@ -189,7 +174,7 @@ def save_directions(path, directions: Mapping[str, Direction]) -> None:
                       "attr": d.attr, "metadata": d.metadata}
     header = json.dumps({"format": _FORMAT, "version": _VERSION, "directions": meta},
                         default=lambda o: o.item() if isinstance(o, np.generic) else str(o))
-    _atomic_write(Path(path), save(tensors, metadata={"modi_directions": header}))
+    atomic_write_bytes(Path(path), save(tensors, metadata={"modi_directions": header}))
 
 
 def load_directions(path) -> dict[str, Direction]:

@@ -7,7 +7,7 @@ ToMotion s+n_inplace+1.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn

@@ -9,9 +9,7 @@ from __future__ import annotations
 import hashlib
 import inspect
 import logging
-import os
 import re
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -19,6 +17,7 @@ from typing import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
+from modi.atomic import atomic_path
 from modi.errors import ModiError
 
 __all__ = ["embed", "cluster", "build", "MapData", "cache_key", "load_cached", "save_cached"]
@@ -179,19 +178,10 @@ def _cache_path(cache_dir, key: str) -> Path:
 def save_cached(cache_dir, key: str, data: MapData) -> Path:
     """Write data to <cache_dir>/map-<key>.npz atomically (temp file + os.replace)."""
     path = _cache_path(cache_dir, key)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, w=data.w, seeds=data.seeds, coords=data.coords, labels=data.labels,
-                     method=np.array(data.method), k=np.array(data.k), key=np.array(key),
-                     version=np.array(_CACHE_VERSION))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, w=data.w, seeds=data.seeds, coords=data.coords, labels=data.labels,
+                 method=np.array(data.method), k=np.array(data.k), key=np.array(key),
+                 version=np.array(_CACHE_VERSION))
     return path
 
 

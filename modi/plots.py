@@ -2,10 +2,10 @@
 from __future__ import annotations
 
 import json
-import os
-from pathlib import Path
 
 import numpy as np
+
+from .atomic import atomic_path
 
 
 def _plt():
@@ -18,11 +18,8 @@ def _plt():
 
 
 def _save(fig, path) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=80)
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=80)
 
 
 def contact_sheet(joints: np.ndarray, parents, contacts: np.ndarray | None, feet, path, n_frames: int = 8,
