@@ -68,9 +68,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="cmd", required=True)
     _add_info(sub)
     _add_data(sub)
-    from . import cli_model
+    from . import cli_eval, cli_model
 
     cli_model.register(sub)
+    from . import cli_encoder; cli_encoder.register(sub)  # noqa: E702
+    cli_eval.register(sub)
     return parser
 
 

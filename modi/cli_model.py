@@ -17,7 +17,8 @@ def cmd_train(args) -> int:
                        n_mlp=args.n_mlp)
     tcfg = TrainConfig(batch=args.batch, iters=args.iters, device=args.device, seed=args.seed,
                        ckpt_every=args.ckpt_every, sample_every=args.sample_every, minutes=args.minutes,
-                       log_every=args.log_every)
+                       log_every=args.log_every, foot_weight=args.foot_weight, foot_start=args.foot_start,
+                       foot_ramp=args.foot_ramp)
     trainer = Trainer(args.data, args.out, mcfg, tcfg, resume=args.resume, progress=not args.quiet)
     if trainer.dist.main:
         print(f"training on {trainer.device} x{trainer.dist.world}: {len(trainer.data)} windows, "
@@ -79,6 +80,9 @@ def register(sub) -> None:
     p.add_argument("--ckpt-every", type=int, default=2000)
     p.add_argument("--sample-every", type=int, default=2000)
     p.add_argument("--log-every", type=int, default=10)
+    p.add_argument("--foot-weight", type=float, default=1.0, help="foot-skate loss weight (paper: 1, BVH units)")
+    p.add_argument("--foot-start", type=int, default=0, help="iteration at which the foot losses switch on")
+    p.add_argument("--foot-ramp", type=int, default=0, help="iterations to ramp the foot losses to full weight")
     p.add_argument("--arch", choices=["skeleton", "non-skeleton"], default="skeleton",
                    help="ablation: plain 2-D convs on the entity x time grid")
     p.add_argument("--scaler", choices=["conv", "pool"], default="conv",

@@ -43,6 +43,8 @@ class TrainConfig:
     mixing: float = 0.9
     foot_weight: float = 1.0
     encourage_weight: float = 0.01
+    foot_start: int = 0            # foot losses off before this iteration ...
+    foot_ramp: int = 0             # ... then ramped linearly to full weight over this many
     ema_decay: float = 0.5 ** (32 / 10_000)
     ckpt_every: int = 2000
     sample_every: int = 2000
@@ -207,11 +209,15 @@ class Trainer:
         self.D.requires_grad_(False)
         fake = self.G.synthesis(self._latents(c.batch)[0])
         g_loss = g_nonsaturating(self.D(fake))
-        skate, encourage = foot_losses(fake, self.normalizer, self.skeleton)
-        total = g_loss + c.foot_weight * skate + c.encourage_weight * encourage
+        total = g_loss
+        ramp = self.foot_ramp()
+        if ramp > 0:
+            skate, encourage = foot_losses(fake, self.normalizer, self.skeleton)
+            total = total + ramp * (c.foot_weight * skate + c.encourage_weight * encourage)
+            logs.update(foot=float(skate.detach()), encourage=float(encourage.detach()), foot_ramp=ramp)
         self.opt_g.zero_grad(set_to_none=True)
         total.backward()
-        logs.update(g=float(g_loss.detach()), foot=float(skate.detach()), encourage=float(encourage.detach()))
+        logs["g"] = float(g_loss.detach())
         if it % c.g_reg_every == 0:
             n = max(1, c.batch // c.path_batch_shrink)
             w, _ = self._latents(n)
@@ -229,6 +235,15 @@ class Trainer:
                 pe.lerp_(p, 1.0 - c.ema_decay)
         self.iteration += 1
         return logs
+
+    def foot_ramp(self) -> float:
+        """Weight multiplier of the foot losses at this iteration (1 = the paper's weights)."""
+        c = self.tcfg
+        if self.iteration < c.foot_start:
+            return 0.0
+        if c.foot_ramp <= 0:
+            return 1.0
+        return min(1.0, (self.iteration - c.foot_start + 1) / c.foot_ramp)
 
     # --- checkpoints ---------------------------------------------------------------------------
     def checkpoint_meta(self) -> dict:

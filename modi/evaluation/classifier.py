@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -132,14 +131,13 @@ def save_classifier(path, clf: Classifier, half: bool = True) -> None:
     """Write weights (fp16 when ``half``) + config/meta JSON as safetensors, atomically."""
     from safetensors.torch import save_file
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from modi.atomic import atomic_path
+
     state = {k: (v.half() if half and v.is_floating_point() else v).detach().contiguous().cpu()
              for k, v in clf.state_dict().items()}
-    tmp = path.with_name(path.name + ".tmp")
-    save_file(state, str(tmp), metadata={"format": FORMAT, "config": json.dumps(asdict(clf.cfg)),
-                                         "meta": json.dumps(clf.meta)})
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        save_file(state, str(tmp), metadata={"format": FORMAT, "config": json.dumps(asdict(clf.cfg)),
+                                             "meta": json.dumps(clf.meta)})
 
 
 def load_classifier(path=None) -> Classifier:
@@ -169,12 +167,14 @@ def load_classifier(path=None) -> Classifier:
 
 
 # ------------------------------------------------------------------------------ data -> joints
-def windows_to_joints(raw, skeleton, batch: int = 1024) -> np.ndarray:
-    """Raw representation windows (N, E, 4, T) -> FK joints (N, T, J, 3) float32 metres."""
+def windows_to_joints(raw, skeleton, batch: int = 256) -> np.ndarray:
+    """Raw representation windows (N, E, 4, T) -> FK joints (N, T, J, 3) float32 metres.
+
+    FK runs in float32 (3x faster than float64; positions agree to ~2 µm)."""
     from modi.motion import representation_to_joints
 
-    out = [representation_to_joints(torch.as_tensor(raw[i:i + batch], dtype=torch.float64), skeleton).float()
-           .numpy() * skeleton.unit_to_metre for i in range(0, len(raw), batch)]
+    out = [representation_to_joints(torch.as_tensor(raw[i:i + batch], dtype=torch.float32), skeleton).numpy()
+           * np.float32(skeleton.unit_to_metre) for i in range(0, len(raw), batch)]
     j = skeleton.num_joints
     return np.concatenate(out).astype(np.float32) if out else np.zeros((0, raw.shape[-1], j, 3), np.float32)
 
@@ -259,7 +259,7 @@ def train_classifier(dataset, epochs: int = 20, batch: int = 128, lr: float = 2e
             loss.backward()
             opt.step()
             sched.step()
-            tot += float(loss) * batch
+            tot += float(loss.detach()) * batch
             hit += int((logits.argmax(1) == y_tr[idx]).sum())
             n += batch
         log(f"epoch {ep + 1}/{epochs}: loss {tot / n:.3f}, train-batch acc {hit / n:.3f} "

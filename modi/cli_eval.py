@@ -1,0 +1,227 @@
+"""Evaluation subcommands: train-classifier, eval, directions, eval-clusters (registered into ``modi``)."""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def _threads(args) -> None:
+    import torch
+
+    torch.set_num_threads(args.threads or 1)
+
+
+def _log(args):
+    quiet = getattr(args, "json", False) or getattr(args, "quiet", False)
+    return (lambda s: print(s, file=sys.stderr, flush=True)) if not quiet else (lambda s: None)
+
+
+def _data_path(args, ckpt=None) -> str:
+    """--data, else the dataset recorded in the checkpoint (when it exists), else data/bandai.npz."""
+    if args.data:
+        return args.data
+    try:
+        from safetensors import safe_open
+
+        with safe_open(str(ckpt), framework="pt") as fh:
+            recorded = json.loads((fh.metadata() or {}).get("meta", "{}")).get("data")
+        if recorded and Path(recorded).is_file():
+            return recorded
+    except Exception:  # unreadable checkpoint: Model.load reports it properly
+        pass
+    return "data/bandai.npz"
+
+
+def cmd_train_classifier(args) -> int:
+    from modi.data import load_dataset
+    from modi.evaluation.classifier import save_classifier, train_classifier
+
+    _threads(args)
+    ds = load_dataset(args.data)
+    ds.meta["path"] = args.data
+    clf = train_classifier(ds, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed,
+                           min_clips=args.min_clips, heading=args.heading, width=args.width,
+                           balance=args.balance, log=lambda s: print(s, flush=True))
+    save_classifier(args.out, clf)
+    m = clf.meta
+    print(f"wrote {args.out} ({Path(args.out).stat().st_size / 1e6:.2f} MB): {len(m['labels'])} labels, "
+          f"test accuracy {m['test_accuracy']:.3f} (balanced {m['test_balanced_accuracy']:.3f})")
+    for name, acc in m["test_per_class_accuracy"].items():
+        print(f"  {name:22s} {acc:6.3f}  (train windows {m['train_counts'][name]})")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from modi.data import load_dataset
+    from modi.evaluation.classifier import load_classifier
+    from modi.evaluation.evaluate import evaluate, format_table, json_view, plot_histograms
+
+    _threads(args)
+    log = _log(args)
+    t0 = time.perf_counter()
+    clf = load_classifier(args.classifier)
+    ds = load_dataset(_data_path(args, args.ckpt[0]))
+    res = evaluate(args.ckpt, ds, clf, n=args.n, seed=args.seed, batch=args.batch, log=log)
+    if args.plot:
+        plot_histograms(res, clf.labels, args.plot)
+        log(f"wrote {args.plot}")
+    if args.json:
+        print(json.dumps(json_view(res)))
+    else:
+        print(format_table(res))
+        print(f"({args.n} generated motions per checkpoint, psi=1, seed {args.seed}; real: "
+              f"{len(ds.test)} test vs {len(ds.train)} train windows; {time.perf_counter() - t0:.1f} s total)")
+    return 0
+
+
+def cmd_directions(args) -> int:
+    from modi.errors import ModiError
+    from modi.evaluation.latent_eval import GRAD, check_direction, directions_path, fit_directions
+    from modi.model import Model
+
+    _threads(args)
+    log = _log(args)
+    model = Model.load(args.ckpt)
+    t0 = time.perf_counter()
+    attrs = list(args.attr or [])
+    if args.check and attrs and GRAD not in attrs and "grad" not in attrs:
+        attrs.append(GRAD)
+    dirs, reused, failed = fit_directions(model, args.ckpt, attrs or None, n=args.n, seed=args.seed,
+                                          ratio=args.ratio, ortho=args.orthogonalize, force=args.force, log=log)
+    if not dirs:
+        raise ModiError("no direction could be fitted: " + "; ".join(f"{k}: {v}" for k, v in failed.items()))
+    how = "from cached scores/directions" if reused else f"{args.n} motions synthesised and scored"
+    print(f"directions: {directions_path(args.ckpt)} ({how}, {time.perf_counter() - t0:.1f} s)")
+    print(f"{'direction':26s} {'val acc':>8s} {'rest acc':>9s} {'score mean±std':>18s} {'edit r0':>8s}")
+    for name, d in dirs.items():
+        md = d.metadata
+        if name.endswith(".ortho"):
+            continue
+        print(f"{name:26s} {d.val_accuracy:8.3f} {d.remaining_accuracy:9.3f} "
+              f"{md.get('score_mean', float('nan')):9.3f}±{md.get('score_std', float('nan')):<8.3f}"
+              f"{md.get('edit_radius', float('nan')):8.2f}")
+    ortho = [k for k in dirs if k.endswith(".ortho")]
+    if ortho:
+        print("orthogonalised (stored as '<attr>.ortho'; cosine to the raw normal): " + ", ".join(
+            f"{k[:-6]} {float(dirs[k].normal @ dirs[k[:-6]].normal):.2f}" for k in ortho))
+    for name, why in failed.items():
+        print(f"{name:26s} not fitted: {why}")
+    if args.check:
+        if GRAD not in dirs:
+            raise ModiError(f"--check needs the {GRAD} direction, which could not be fitted")
+        for r in args.radius or [None]:
+            res = check_direction(model, dirs[GRAD], GRAD, n=args.check_n, steps=7, radius=r)
+            print(f"check {GRAD}, r = {res['radius']:.2f}: rises monotonically for {res['monotonic']:.0%} of "
+                  f"{res['n']} fresh latents (7 steps in [-r, r]; no step falls by more than {res['tol']:.3f}, "
+                  f"last > first; strict {res['strict']:.0%}, 2x tolerance {res['loose']:.0%}); "
+                  f"bar 90%: {'PASS' if res['monotonic'] >= 0.9 else 'FAIL'}")
+            print("  mean score per step: " + " ".join(f"{v:.3f}" for v in res["mean_scores"]))
+    return 0
+
+
+def cmd_eval_clusters(args) -> int:
+    from modi.data import load_dataset
+    from modi.evaluation.classifier import load_classifier
+    from modi.evaluation.evaluate import check_compatible, generated_features, real_features
+    from modi.evaluation.latent_eval import cluster_scores, encoder_invert
+    from modi.model import Model
+
+    _threads(args)
+    clf = load_classifier(args.classifier)
+    model = Model.load(args.ckpt)
+    t0 = time.perf_counter()
+    gen = generated_features(model, clf, args.n, args.seed, keep_w=True)
+    res = {"generated": cluster_scores(gen.w, {"predicted": gen.pred}, k=args.k, seed=args.seed)}
+    if args.encoder:
+        ds = load_dataset(_data_path(args, args.ckpt))
+        check_compatible(model.skeleton, ds.skeleton, clf, what=args.ckpt)
+        w, why = encoder_invert(args.encoder, model, ds.test)
+        if w is None:
+            res["encoded_test"] = {"skipped": why}
+        else:
+            real = real_features(ds, "test", clf)
+            res["encoded_test"] = cluster_scores(w, {"predicted": real.pred, "true": real.labels}, k=args.k,
+                                                 seed=args.seed)
+    res["seconds"] = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps(res))
+        return 0
+    for name, r in res.items():
+        if name == "seconds":
+            continue
+        if "skipped" in r:
+            print(f"{name}: skipped: {r['skipped']}")
+            continue
+        print(f"{name}: K-means k={r['k']} on {r['n']} W codes; cluster sizes {r['cluster_sizes']}")
+        for lab in ("predicted", "true"):
+            if lab in r:
+                s = r[lab]
+                print(f"  vs {lab:9s} labels: purity {s['purity']:.3f} (chance {s['chance_purity']:.3f}, "
+                      f"majority class {s['majority']:.3f}), NMI {s['nmi']:.3f} (chance {s['chance_nmi']:.3f})")
+    print(f"({res['seconds']:.1f} s)")
+    return 0
+
+
+def _common(p, ckpt_many: bool = False) -> None:
+    if ckpt_many:
+        p.add_argument("--ckpt", action="extend", nargs="+", required=True,
+                       help="generator checkpoint(s); repeat --ckpt or list several for an ablation table")
+    else:
+        p.add_argument("--ckpt", required=True, help="generator checkpoint")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train-classifier", help="train the action recogniser used by the metrics")
+    p.add_argument("--data", required=True, help="dataset file from `modi data prepare`")
+    p.add_argument("--out", required=True, help="output .safetensors (e.g. assets/classifier.safetensors)")
+    p.add_argument("--epochs", type=int, default=15)
+    p.add_argument("--batch", type=int, default=128)
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--min-clips", type=int, default=3, help="drop labels with fewer training clips")
+    p.add_argument("--balance", type=float, default=0.5,
+                   help="class-balanced sampling exponent: p ∝ count^-balance (0 natural, 1 uniform)")
+    p.add_argument("--heading", choices=["canonical", "any"], default="canonical",
+                   help="canonical: rotate to face +Z in frame 0, yaw jitter; any: uniform random yaw")
+    p.add_argument("--width", type=int, default=64)
+    p.add_argument("--threads", type=int, default=1)
+    p.set_defaults(func=cmd_train_classifier)
+
+    p = sub.add_parser("eval", help="FID/KID/precision/recall/diversity/multimodality/foot skate of checkpoints")
+    _common(p, ckpt_many=True)
+    p.add_argument("--data", default=None, help="dataset (default: the checkpoint's, else data/bandai.npz)")
+    p.add_argument("--classifier", default=None, help="default: assets/classifier.safetensors")
+    p.add_argument("--n", type=int, default=2000, help="generated motions per checkpoint")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--plot", default=None, help="write a PNG of predicted-class histograms")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("directions", help="fit attribute directions in W (linear SVM), cached beside the checkpoint")
+    _common(p)
+    p.add_argument("--attr", nargs="+", default=None, help="attributes (default: all registered)")
+    p.add_argument("--n", type=int, default=10000, help="latents to sample and score")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--ratio", type=float, default=0.2, help="top/bottom fraction used for the SVM")
+    p.add_argument("--orthogonalize", action="store_true", help="also store '<attr>.ortho' (orthogonal to the others)")
+    p.add_argument("--force", action="store_true", help="ignore the cache")
+    p.add_argument("--check", action="store_true", help="monotonic-lift check of the grad direction")
+    p.add_argument("--check-n", type=int, default=100)
+    p.add_argument("--radius", type=float, nargs="+", default=None,
+                   help="edit radius/radii for --check (default: the reference r0 stored with the direction)")
+    p.set_defaults(func=cmd_directions)
+
+    p = sub.add_parser("eval-clusters", help="K-means on W: purity/NMI against predicted (and true) labels")
+    _common(p)
+    p.add_argument("--n", type=int, default=2000)
+    p.add_argument("--k", type=int, default=8)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--encoder", default=None, help="encoder checkpoint: also cluster inverted real TEST clips")
+    p.add_argument("--data", default=None)
+    p.add_argument("--classifier", default=None)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_eval_clusters)

@@ -1,0 +1,216 @@
+"""Latent-space analyses (paper §4.1): attribute directions by linear SVM in W with a cached file
+beside the checkpoint and a monotonic-edit check, and K-means clusters of W scored against the
+classifier's labels (purity, NMI).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from modi.attributes import ALIASES, ATTRIBUTES, JointRoles
+from modi.directions import Direction, fit_direction, load_directions, orthogonalize, save_directions
+from modi.errors import ModiError
+
+GRAD = "gradual_right_arm_lift"
+CHECK_SEED = 1_000_000_000   # check latents never overlap the fitting seeds 0..N-1
+
+
+def directions_path(ckpt) -> Path:
+    p = Path(ckpt)
+    return p.with_name(p.stem + ".directions.safetensors")
+
+
+def scores_path(ckpt) -> Path:
+    p = Path(ckpt)
+    return p.with_name(p.stem + ".attr_scores.npz")
+
+
+def score_latents(model, w: torch.Tensor, attrs, batch: int = 64) -> dict[str, np.ndarray]:
+    """Synthesize W (N, D) in batches and score each attribute -> {attr: (N,) float64}."""
+    roles = JointRoles.from_names(model.skeleton.names)
+    out = {a: [] for a in attrs}
+    for i in range(0, len(w), batch):
+        mb = model.synthesize(w[i:i + batch])
+        for a in attrs:
+            out[a].append(ATTRIBUTES[a](mb.joints, roles, mb.contacts, 30.0))
+    return {a: np.concatenate(v) for a, v in out.items()}
+
+
+def _canonical(attrs) -> list[str]:
+    names = [ALIASES.get(a, a) for a in (attrs or ATTRIBUTES)]
+    unknown = [a for a in names if a not in ATTRIBUTES]
+    if unknown:
+        raise ModiError(f"unknown attribute(s) {unknown}; known: {', '.join(ATTRIBUTES)}")
+    return list(dict.fromkeys(names))
+
+
+def _load_scores(path: Path, params: dict) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if json.loads(str(z["params"])) != params:
+                return {}
+            return {k: z[k] for k in z.files if k != "params"}
+    except (OSError, ValueError, KeyError):
+        return {}
+
+
+def _save_scores(path: Path, params: dict, scores: dict[str, np.ndarray]) -> None:
+    from modi.atomic import atomic_path
+
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez(tmp, params=np.array(json.dumps(params)), **scores)
+
+
+def fit_directions(model, ckpt, attrs=None, n: int = 10000, seed: int = 0, ratio: float = 0.2,
+                   ortho: bool = False, force: bool = False, log=None) -> tuple[dict[str, Direction], bool, dict]:
+    """Fit (or reuse from ``<ckpt stem>.directions.safetensors``) one direction per attribute.
+
+    Latents: W of seeds seed·10⁷ + [0, n), ψ = 1. A cached direction is reused when its stored
+    params (checkpoint hash, n, seed, ratio, space) equal the current ones. Synthesis is the slow
+    part, so every registered attribute is scored at once and the scores are cached too
+    (``<ckpt stem>.attr_scores.npz``, same params); W is recomputed by the mapping network. With
+    ``ortho`` each requested direction is also stored as '<attr>.ortho', orthogonal to all the
+    other requested normals (editing it leaves their SVM distances unchanged). Returns
+    (directions, reused (nothing synthesised), failed = {attr: reason}, e.g. nearly constant scores).
+    """
+    log = log or (lambda s: None)
+    attrs = _canonical(attrs)
+    params = {"ckpt_hash": model.hash, "n": int(n), "seed": int(seed), "ratio": float(ratio),
+              "space": "W", "truncation": 1.0}
+    path = directions_path(ckpt)
+    cached: dict[str, Direction] = {}
+    if path.is_file() and not force:
+        try:
+            cached = {k: d for k, d in load_directions(path).items()
+                      if d.metadata.get("params") == params and not k.endswith(".ortho")}
+        except ModiError as exc:
+            log(f"ignoring unreadable cache: {exc}")
+    todo = [a for a in attrs if a not in cached]
+    failed: dict[str, str] = {}
+    synthesised = False
+    if todo:
+        w = model.sample_w(seed * 10_000_000 + np.arange(n), 1.0)
+        sparams = {k: v for k, v in params.items() if k != "ratio"}
+        scores = {} if force else _load_scores(scores_path(ckpt), sparams)
+        if any(a not in scores for a in todo):
+            log(f"sampling {n} latents and scoring {len(ATTRIBUTES)} attributes")
+            scores = score_latents(model, w, list(ATTRIBUTES))
+            _save_scores(scores_path(ckpt), sparams, scores)
+            synthesised = True
+        wn = w.cpu().numpy().astype(np.float64)
+        for a in todo:
+            s = scores[a]
+            try:
+                d = fit_direction(wn, s, ratio=ratio, seed=seed, attr=a)
+            except ModiError as exc:
+                failed[a] = str(exc)
+                continue
+            dist = d.distance(wn)
+            d.metadata.update(params=params, score_mean=float(s.mean()), score_std=float(s.std()),
+                              score_min=float(s.min()), score_max=float(s.max()),
+                              edit_radius=float(2 * max(abs(dist[np.argmin(s)]), abs(dist[np.argmax(s)]))),
+                              distance_std=float(dist.std()))
+            cached[a] = d
+    ok = [a for a in attrs if a in cached]
+    out = {a: cached[a] for a in ok}
+    if ortho and len(ok) > 1:
+        for a in ok:
+            out[a + ".ortho"] = orthogonalize(cached[a], [cached[b] for b in ok if b != a])
+    keep = {k: v for k, v in cached.items() if k not in out}   # other attrs fitted with the same params
+    if out and (todo or ortho):
+        save_directions(path, {**keep, **out})
+    return out, not synthesised, failed
+
+
+def edit_scores(model, w: torch.Tensor, direction: Direction, attr: str, radius: float, steps: int = 7) -> np.ndarray:
+    """Scores (N, steps) of G(w + α n̂) for α ∈ linspace(−radius, radius, steps)."""
+    alphas = np.linspace(-radius, radius, steps)
+    n_hat = torch.as_tensor(direction.normal, dtype=w.dtype, device=w.device)
+    edited = (w[:, None] + torch.as_tensor(alphas, dtype=w.dtype)[None, :, None] * n_hat).reshape(-1, w.shape[1])
+    return score_latents(model, edited, [attr])[attr].reshape(len(w), steps)
+
+
+def monotonic_fraction(scores: np.ndarray, tol: float) -> float:
+    """Fraction of rows (N, steps) that rise monotonically: no step falls by more than ``tol``
+    and the last score exceeds the first."""
+    s = np.asarray(scores, dtype=np.float64)
+    ok = (np.diff(s, axis=1) >= -tol).all(axis=1) & (s[:, -1] > s[:, 0])
+    return float(ok.mean())
+
+
+def check_direction(model, direction: Direction, attr: str = GRAD, n: int = 100, steps: int = 7,
+                    radius: float | None = None, tol: float | None = None, seed: int = CHECK_SEED) -> dict:
+    """Monotonic-edit check: n fresh latents, ``steps`` edits in [−r, r] along n̂.
+
+    r defaults to the reference radius (2·max distance of the min/max-score samples to the
+    boundary). tol defaults to one quantum of the grad score (1/14: one of its 14 window-to-window
+    rises flipping); tolerances 0 and 2·tol are reported as ``strict`` and ``loose``.
+    """
+    attr = ALIASES.get(attr, attr)
+    r = float(radius if radius is not None else direction.metadata.get("edit_radius", 3.0))
+    if tol is None:
+        tol = 1.0 / 14 if attr == GRAD else 0.02 * max(direction.metadata.get("score_std", 1.0), 1e-9)
+    w = model.sample_w(seed + np.arange(n), 1.0)
+    s = edit_scores(model, w, direction, attr, r, steps)
+    return {"attr": attr, "n": n, "steps": steps, "radius": r, "tol": tol,
+            "monotonic": monotonic_fraction(s, tol), "strict": monotonic_fraction(s, 0.0),
+            "loose": monotonic_fraction(s, 2 * tol),
+            "mean_scores": s.mean(0).tolist()}
+
+
+# ------------------------------------------------------------------------------------------ clusters
+def purity(clusters, labels) -> float:
+    """Σ_clusters max_label |cluster ∩ label| / N (labels < 0 ignored)."""
+    c, y = np.asarray(clusters), np.asarray(labels)
+    m = y >= 0
+    c, y = c[m], y[m]
+    if not len(y):
+        return float("nan")
+    _, ci = np.unique(c, return_inverse=True)
+    _, yi = np.unique(y, return_inverse=True)
+    table = np.zeros((ci.max() + 1, yi.max() + 1), np.int64)
+    np.add.at(table, (ci, yi), 1)
+    return float(table.max(axis=1).sum() / len(y))
+
+
+def cluster_scores(x: np.ndarray, label_sets: dict[str, np.ndarray], k: int = 8, seed: int = 0) -> dict:
+    """K-means (k, n_init=10) on x (N, D); purity and NMI against each label set, plus the same for
+    labels shuffled across samples (chance level)."""
+    from sklearn.cluster import KMeans
+    from sklearn.metrics import normalized_mutual_info_score
+
+    if len(x) < k:
+        raise ModiError(f"K-means with k={k} needs at least {k} samples, got {len(x)}")
+    cl = KMeans(k, n_init=10, random_state=seed).fit_predict(np.asarray(x, dtype=np.float64))
+    rng = np.random.default_rng(seed)
+    out = {"k": k, "n": int(len(x)), "cluster_sizes": np.bincount(cl, minlength=k).tolist()}
+    for name, y in label_sets.items():
+        y = np.asarray(y)
+        m = y >= 0
+        shuffled = rng.permutation(y[m])
+        out[name] = {"purity": purity(cl, y), "nmi": float(normalized_mutual_info_score(y[m], cl[m])),
+                     "chance_purity": purity(cl[m], shuffled),
+                     "chance_nmi": float(normalized_mutual_info_score(shuffled, cl[m])),
+                     "majority": float(np.bincount(y[m]).max() / max(m.sum(), 1)), "n_labelled": int(m.sum())}
+    return out
+
+
+def encoder_invert(encoder_path, model, raw: np.ndarray):
+    """Slot-averaged W+ (N, D) of real windows through ``modi.encoder`` -> (w, None), or (None, why).
+
+    Uses ``load_encoder(path, model)`` and ``invert(model, raw, encoder)`` (un-normalised windows
+    (N, E, 4, T) -> W+ (N, L, D)) when the module provides them; the encoder's own errors (a missing
+    file, another generator) propagate as CheckpointError.
+    """
+    try:
+        from modi import encoder as enc
+    except ImportError as exc:
+        return None, f"modi.encoder is not importable ({exc})"
+    if not (callable(getattr(enc, "invert", None)) and callable(getattr(enc, "load_encoder", None))):
+        return None, "modi.encoder exposes no invert/load_encoder functions"
+    encoder = enc.load_encoder(encoder_path, model)
+    w = torch.as_tensor(enc.invert(model, torch.as_tensor(raw), encoder)).detach().cpu().double().numpy()
+    return (w.mean(axis=1) if w.ndim == 3 else w.reshape(len(w), -1)), None
