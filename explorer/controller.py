@@ -1,0 +1,386 @@
+"""The only place that turns UI intents into State changes and Worker requests.
+
+Widgets, keyboard shortcuts, test scripts and the headless CLI all call these methods; ``update(dt)``
+(once per UI frame) collects worker results, advances playback and submits a new motion request
+whenever the motion-relevant part of the state changed.  Pure logic: no GL, no window.
+Camera and file intents live in ``intents.py`` (mixed in).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from modi.errors import ModiError
+
+from . import mapgeo
+from .intents import CameraIntents, FileIntents
+from .latents import MotionResult, motion_spec
+from .scene_build import FPS, Skeleton
+from .state import ExplorerState, Latent, StateError, encode_w, validate
+
+
+class Controller(CameraIntents, FileIntents):
+    def __init__(self, state: ExplorerState | None = None, worker=None, want_map: bool = True):
+        self.state = state or ExplorerState()
+        self.worker = worker
+        self.want_map = want_map
+        self.model_info = None
+        self.skeleton: Skeleton | None = None
+        self.motion: MotionResult | None = None
+        self.map = None  # modi.latent_map.MapData
+        self.map_stage = ""  # '', 'pca', 'clusters', 'final'
+        self.map_from_cache = False
+        self.errors: list[str] = []  # not yet shown in the error popup
+        self.messages: list[str] = []  # status-bar history
+        self.aspect = 16 / 9
+        self._spec = None
+        self._motion_version = self._shown_version = 0
+        self._map_version = 0
+        self._map_params = None
+        self._click_t: float | None = None
+        self.last_click_latency: float | None = None
+        self._phase = 0.0
+        self._geo = mapgeo.Projector()
+        self._video = None
+
+    # ------------------------------------------------------------------ messages
+    def error(self, msg: str) -> None:
+        self.errors.append(str(msg))
+        self.messages.append("error: " + str(msg))
+
+    def note(self, msg: str) -> None:
+        self.messages.append(str(msg))
+
+    @property
+    def status(self) -> str:
+        return self.messages[-1] if self.messages else ""
+
+    # ------------------------------------------------------------------ lifecycle
+    def load_checkpoint(self, path) -> None:
+        path = str(path)
+        if not Path(path).is_file():
+            self.error(f"{path}: no such checkpoint")
+            return
+        self.state.checkpoint = path
+        self.worker.submit("load", path)
+        self.note(f"loading {Path(path).name}")
+
+    def update(self, dt: float = 0.0) -> None:
+        """Once per UI frame: results in, playback forward, requests out."""
+        if self.worker is not None:
+            for r in self.worker.poll():
+                self._on_result(r)
+        self._advance(dt)
+        self._poll_video()
+        self.request_motion()
+
+    def _on_result(self, r) -> None:
+        if r.kind == "load":
+            if r.error:
+                self.error(r.error)
+                return
+            info = r.value
+            old = self.state.checkpoint_hash
+            self.model_info = info
+            self.skeleton = Skeleton(info.names, info.parents, info.feet, info.rest)
+            self.state.checkpoint, self.state.checkpoint_hash = info.path, info.hash
+            if old and old != info.hash:
+                self.note(f"note: the state was saved with checkpoint {old}, now showing {info.hash}")
+            self.motion, self.map, self.map_stage, self._spec = None, None, "", None
+            self._geo.clear()
+            self.note(f"loaded {Path(info.path).name} ({info.hash}, iteration {info.iteration})")
+            self.request_map(force=True)
+            return
+        if self.model_info is not None and r.tag and r.tag != self.model_info.hash:
+            return  # belongs to a previous checkpoint
+        if r.kind == "motion":
+            if r.error:
+                if r.version >= self._motion_version:
+                    self.error(r.error)
+                    self._shown_version = max(self._shown_version, r.version)  # nothing newer is coming
+            elif r.version > self._shown_version:
+                self.motion, self._shown_version = r.value, r.version
+                for n in r.value.notes:
+                    self.note(n)
+                if self._click_t is not None:
+                    self.last_click_latency = time.perf_counter() - self._click_t
+                    self._click_t = None
+        elif r.kind == "map" and r.version == self._map_version:
+            if r.error:
+                self.error(r.error)
+                return
+            self.map, self.map_stage, self.map_from_cache = r.value.data, r.value.stage, r.value.from_cache
+            self._geo.set_map(self.map)
+            if r.stage == "final":
+                src = "from cache" if r.value.from_cache else "computed"
+                self.note(f"map: {self.map.method} of {len(self.map.w)} latents {src} in {r.seconds:.1f} s")
+        elif r.kind == "export":
+            self.error(r.error) if r.error else self.note(f"exported {r.value}")
+
+    def request_motion(self, force: bool = False) -> None:
+        if self.worker is None or self.model_info is None:
+            return
+        spec = motion_spec(self.state)
+        if force or spec != self._spec:
+            self._spec = spec
+            self._motion_version = self.worker.submit("motion", spec)
+
+    def request_map(self, force: bool = False) -> None:
+        m = self.state.map
+        params = {"n": m.n, "method": m.method, "k": m.k}
+        if not self.want_map or self.worker is None or self.model_info is None or (
+                params == self._map_params and not force):
+            return
+        self._map_params = params
+        self._map_version = self.worker.submit("map", params)
+
+    @property
+    def click_time(self) -> float | None:
+        """perf_counter() of the last latency-critical change (a map click, a new seed) whose
+        motion has not arrived yet."""
+        return self._click_t
+
+    @property
+    def motion_pending(self) -> bool:
+        """A motion was requested and its result is not shown yet."""
+        return self._shown_version < self._motion_version
+
+    @property
+    def busy(self) -> bool:
+        return self.worker is not None and self.worker.busy()
+
+    # ------------------------------------------------------------------ playback
+    @property
+    def n_frames(self) -> int:
+        return self.motion.n_frames if self.motion is not None else 64
+
+    def _advance(self, dt: float) -> None:
+        p, it = self.state.playback, self.state.interp
+        if it.pingpong and dt > 0:
+            self._phase = (self._phase + dt / it.period_s) % 1.0
+            it.t = round(1.0 - abs(1.0 - 2.0 * self._phase), 4)
+            if self.state.view not in ("interp", "mix"):
+                self.state.view = "interp"
+        if not p.playing or dt <= 0:
+            return
+        n = self.n_frames
+        f = p.frame + dt * FPS * p.speed
+        if f >= n:
+            if p.loop:
+                f %= n
+                self._next_in_cluster()
+            else:
+                f, p.playing = n - 1, False
+        p.frame = float(f)
+
+    def toggle_play(self) -> None:
+        p = self.state.playback
+        if not p.playing and not p.loop and p.frame >= self.n_frames - 1:
+            p.frame = 0.0
+        p.playing = not p.playing
+
+    def step_frame(self, delta: int) -> None:
+        p = self.state.playback
+        p.playing = False
+        f = int(np.floor(p.frame)) + int(delta)
+        p.frame = float(f % self.n_frames if p.loop else np.clip(f, 0, self.n_frames - 1))
+
+    def scrub(self, f: float) -> None:
+        """Timeline drag: pause and show frame f."""
+        self.state.playback.playing = False
+        self.set_frame(f)
+
+    def set_frame(self, f: float) -> None:
+        self.state.playback.frame = float(np.clip(f, 0, self.n_frames - 1))
+
+    def set_speed(self, s: float) -> None:
+        self.state.playback.speed = float(np.clip(s, 0.05, 8.0))
+
+    def set_loop(self, on: bool) -> None:
+        self.state.playback.loop = bool(on)
+
+    # ------------------------------------------------------------------ latents
+    def _mark_click(self) -> None:
+        self._click_t = time.perf_counter()
+
+    def _map_latent(self, i: int) -> Latent:
+        m = self.map
+        return Latent(seed=int(m.seeds[i]), w=encode_w(m.w[i]), map_index=int(i),
+                      map_xy=[float(v) for v in m.coords[i]],
+                      cluster=None if self.map_stage == "pca" else int(m.labels[i]),
+                      label=f"map #{i} (seed {int(m.seeds[i])}, cluster {int(m.labels[i])})")
+
+    def _apply(self, lat: Latent) -> None:
+        """Put a latent where the map's click action says (current, A or B)."""
+        action = self.state.map.click_action
+        if action in ("A", "B"):
+            self.set_endpoint(action, lat)
+        else:
+            self.state.latent = lat
+            if self.state.view not in ("single", "psi_strip"):
+                self.state.view = "single"
+        self._mark_click()
+
+    def select_map_point(self, i: int, stop_cluster: bool = True) -> None:
+        if self.map is None or not 0 <= int(i) < len(self.map.w):
+            self.error(f"map point {i} does not exist")
+            return
+        self.state.map.selected = int(i)
+        if stop_cluster:
+            self.state.map.cluster = None
+        self._apply(self._map_latent(int(i)))
+
+    def click_map(self, xy, pick_radius: float = 0.0) -> None:
+        """A click at map coordinates xy: on a point (within pick_radius) selects it, in empty
+        space blends the W of the nearest samples (MapData.blend_at)."""
+        if self.map is None:
+            return
+        xy = np.asarray(xy, np.float64).reshape(2)
+        i, d = self.map.nearest(xy, 1)
+        if d[0] <= pick_radius:
+            self.select_map_point(int(i[0]))
+            return
+        w = self.map.blend_at(xy, k=8)
+        self.state.map.selected, self.state.map.cluster = None, None
+        self._apply(Latent(seed=None, w=encode_w(w), map_xy=[float(xy[0]), float(xy[1])],
+                           label=f"blend at ({xy[0]:.2f}, {xy[1]:.2f})"))
+
+    def hover_map(self, i: int | None) -> None:
+        self.state.map.hovered = None if i is None else int(i)
+
+    def set_seed(self, seed: int) -> None:
+        self.state.latent = Latent(seed=int(seed) % 2**32, label=f"seed {int(seed) % 2**32}")
+        self.state.map.selected = None
+        self._mark_click()
+
+    def set_w(self, w, label: str = "W") -> None:
+        self.state.latent = Latent(seed=None, w=encode_w(np.asarray(w, np.float32)), label=label)
+        self._mark_click()
+
+    def set_psi(self, v: float) -> None:
+        self.state.psi = float(np.clip(v, 0.0, 1.5))
+
+    def set_psi_strip(self, values) -> None:
+        vals = [float(np.clip(v, 0, 1.5)) for v in values][:9]
+        if vals:
+            self.state.psi_strip = vals
+
+    def set_view(self, view: str) -> None:
+        if view in ("interp", "mix") and (self.state.interp.a is None or self.state.interp.b is None):
+            self.error("set both endpoints A and B first")
+            return
+        self.state.view = view
+
+    def set_endpoint(self, which: str, value=None, *, seed: int | None = None, w=None,
+                     map_index: int | None = None) -> None:
+        """Endpoint 'A' or 'B' from a Latent, a seed, a W (D,) or a map index (None: the current
+        latent)."""
+        if which not in ("A", "B"):
+            raise ModiError(f"endpoint must be 'A' or 'B', got {which!r}")
+        if isinstance(value, Latent):
+            lat = value
+        elif map_index is not None:
+            if self.map is None or not 0 <= map_index < len(self.map.w):
+                self.error(f"map point {map_index} does not exist")
+                return
+            lat = self._map_latent(map_index)
+        elif seed is not None:
+            lat = Latent(seed=int(seed), label=f"seed {int(seed)}")
+        elif w is not None:
+            lat = Latent(seed=None, w=encode_w(np.asarray(w, np.float32)), label="W")
+        else:
+            lat = Latent(**vars(self.state.latent))
+        setattr(self.state.interp, which.lower(), lat)
+
+    def swap_endpoints(self) -> None:
+        it = self.state.interp
+        it.a, it.b = it.b, it.a
+
+    def set_t(self, t: float) -> None:
+        self.state.interp.t = float(np.clip(t, 0.0, 1.0))
+        self.state.interp.pingpong = False
+
+    def set_interp_method(self, method: str) -> None:
+        if method not in ("lerp", "slerp"):
+            raise ModiError(f"interpolation must be lerp or slerp, got {method!r}")
+        self.state.interp.method = method
+
+    def set_pingpong(self, on: bool) -> None:
+        it = self.state.interp
+        it.pingpong = bool(on)
+        self._phase = it.t / 2.0
+
+    def set_pingpong_period(self, seconds: float) -> None:
+        self.state.interp.period_s = float(np.clip(seconds, 0.2, 120.0))
+
+    def set_crossover(self, k: int) -> None:
+        n = self.model_info.n_latent if self.model_info else 14
+        self.state.interp.crossover = int(np.clip(k, 0, n))
+
+    def set_crowd(self, **kw) -> None:
+        c = self.state.crowd
+        for key, value in kw.items():
+            if not hasattr(c, key):
+                raise ModiError(f"crowd has no setting {key!r}")
+            setattr(c, key, type(getattr(c, key))(value))
+        c.n = int(np.clip(c.n, 1, 256))
+        c.jitter = float(np.clip(c.jitter, 0.1, 0.8))
+        c.spacing = float(np.clip(c.spacing, 0.2, 20.0))
+
+    def set_style(self, **kw) -> None:
+        for key, value in kw.items():
+            if not hasattr(self.state.style, key):
+                raise ModiError(f"style has no setting {key!r}")
+            setattr(self.state.style, key, value)
+
+    def set_map_params(self, **kw) -> None:
+        """n, method, k of the map (validated; a change requests a new map)."""
+        trial = self.state.copy()
+        for key, value in kw.items():
+            if key not in ("n", "method", "k"):
+                raise ModiError(f"map has no parameter {key!r}")
+            setattr(trial.map, key, value)
+        try:
+            validate(trial)
+        except StateError as exc:
+            self.error(str(exc))
+            return
+        for key, value in kw.items():
+            setattr(self.state.map, key, value)
+        self.request_map()
+
+    def set_click_action(self, action: str) -> None:
+        """What a map click sets: 'current', 'A' or 'B'."""
+        if action not in ("current", "A", "B"):
+            raise ModiError(f"click action must be current, A or B, got {action!r}")
+        self.state.map.click_action = action
+
+    def stop_cluster(self) -> None:
+        self.state.map.cluster = None
+
+    def play_cluster(self, c: int) -> None:
+        """Cycle through the members of cluster c, one per loop of the clip."""
+        if self.map is None or len(self.map.members(c)) == 0:
+            self.error(f"cluster {c} has no members")
+            return
+        self.state.map.cluster, self.state.map.cluster_pos = int(c), 0
+        self.state.playback.loop = self.state.playback.playing = True
+        self.state.playback.frame = 0.0
+        self.select_map_point(int(self.map.members(c)[0]), stop_cluster=False)
+
+    def _next_in_cluster(self) -> None:
+        m = self.state.map
+        if m.cluster is None or self.map is None:
+            return
+        members = self.map.members(m.cluster)
+        if len(members):
+            m.cluster_pos = (m.cluster_pos + 1) % len(members)
+            self.select_map_point(int(members[m.cluster_pos]), stop_cluster=False)
+
+    # ------------------------------------------------------------------ map geometry (markers)
+    def map_markers(self) -> dict:
+        """Map-space positions for the widget: current, a, b (x, y) and the A→B path (M, 2)."""
+        return self._geo.markers(self.state, self.motion)

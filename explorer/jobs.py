@@ -1,0 +1,287 @@
+"""The worker's jobs: load a checkpoint, synthesise motions, build the latent map, export BVH.
+
+``Session`` owns the Model (only worker threads touch it) and the embedding server process.
+``make_worker(session)`` wires the jobs into a ``Worker``.
+
+Map pipeline (``map`` job): disk cache hit -> done (≤ 1 s).  Otherwise sample N latents (seeds
+0..N−1, W = map(z(seed)), untruncated), post a PCA view at once (numpy, no sklearn import), post
+it again with K-means clusters, then run the chosen embedding in the embedding server (progress is
+forwarded) and cache the result keyed by checkpoint hash + (N, method, k).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from modi.errors import CheckpointError, ModiError
+from modi.latent_map import MapData, cache_key, load_cached, save_cached
+
+from .latents import MotionResult, compute_motion
+from .worker import Worker, cancelled_marker
+
+REPO = Path(__file__).resolve().parents[1]
+ASSETS = REPO / "assets"
+
+
+@dataclass
+class ModelInfo:
+    path: str
+    hash: str
+    names: list
+    parents: np.ndarray
+    feet: tuple
+    n_latent: int
+    latent_dim: int
+    iteration: int | None
+    rest: np.ndarray  # (J, 3) metres: the skeleton's rest pose (zero rotations)
+
+
+def rest_pose(model) -> np.ndarray:
+    """(J, 3) metres: the first frame of the average motion (W = w̄), root over the origin.
+
+    A fixed per-checkpoint reference for bone sizes and the mannequin, so the picture never
+    depends on what was shown before (zero rotations are not a standing pose on every skeleton)."""
+    import torch
+
+    j = model.synthesize(torch.as_tensor(model.w_avg).reshape(1, -1)).joints[0, 0].astype(np.float32)
+    j[:, [0, 2]] -= j[0, [0, 2]]
+    return j
+
+
+@dataclass
+class MapResult:
+    data: MapData
+    stage: str  # 'pca' (labels may be pending), 'clusters', 'final'
+    clustered: bool
+    from_cache: bool = False
+    cache_path: str = ""
+
+
+def cache_dirs(ckpt_path: str | None) -> list[Path]:
+    """Where map caches are read (in order): assets/ for a checkpoint inside assets/, then
+    $MODI_EXPLORER_CACHE or ~/.cache/modi-explorer."""
+    user = Path(os.environ.get("MODI_EXPLORER_CACHE") or Path.home() / ".cache" / "modi-explorer")
+    dirs = []
+    if ckpt_path and Path(ckpt_path).resolve().parent == ASSETS.resolve():
+        dirs.append(ASSETS)
+    return dirs + [user]
+
+
+def writable_cache_dir(dirs: list[Path]) -> Path:
+    for d in dirs:
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            if os.access(d, os.W_OK):
+                return d
+        except OSError:
+            continue
+    raise ModiError(f"no writable map cache directory among {', '.join(map(str, dirs))}")
+
+
+def quick_pca(w: np.ndarray, margin: float = 0.05) -> np.ndarray:
+    """(N, D) -> (N, 2) in [margin, 1 − margin]² via the top-2 eigenvectors of the covariance."""
+    x = np.asarray(w, np.float64)
+    x = x - x.mean(0)
+    _, vecs = np.linalg.eigh(x.T @ x)
+    xy = x @ vecs[:, ::-1][:, :2]
+    lo, hi = xy.min(0), xy.max(0)
+    span = float((hi - lo).max())
+    if not span > 0:
+        return np.full((len(x), 2), 0.5, np.float32)
+    return (0.5 + (xy - 0.5 * (lo + hi)) / span * (1 - 2 * margin)).astype(np.float32)
+
+
+class EmbedServer:
+    """The ``explorer.embedder --serve`` child process (started early so it warms up in time)."""
+
+    def __init__(self):
+        self.proc = None
+        self.ready = False
+        self._lock = threading.Lock()
+        self._n = 0
+
+    def start(self) -> None:
+        with self._lock:
+            if self.proc is None or self.proc.poll() is not None:
+                env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
+                self.proc = subprocess.Popen([sys.executable, "-m", "explorer.embedder", "--serve"],
+                                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                             bufsize=1, env=env, cwd=str(REPO))
+                self.ready = False
+
+    def run(self, w: np.ndarray, method: str, ctx) -> np.ndarray | None:
+        """Coordinates (N, 2), or None when a newer request cancelled this one."""
+        self.start()
+        self._n += 1
+        with tempfile.TemporaryDirectory(prefix="modi-embed-") as tmp:
+            src, dst = os.path.join(tmp, "w.npy"), os.path.join(tmp, "xy.npy")
+            np.save(src, np.asarray(w, np.float32))
+            req = {"id": self._n, "in": src, "out": dst, "method": method, "seed": 0}
+            proc = self.proc
+            proc.stdin.write(json.dumps(req) + "\n")
+            proc.stdin.flush()
+            lines: list = []
+            reader = threading.Thread(target=self._read, args=(proc, lines), daemon=True)
+            reader.start()
+            t0 = time.perf_counter()
+            while True:
+                while lines:
+                    msg = lines.pop(0)
+                    if msg is None:
+                        raise ModiError(f"{method}: the embedding process exited (code {proc.poll()})")
+                    if msg.get("ready"):
+                        self.ready = True
+                    elif msg.get("id") == self._n:
+                        if "error" in msg:
+                            raise ModiError(f"{method}: {msg['error']}")
+                        if msg.get("done"):
+                            reader.join(0.1)
+                            return np.load(dst)
+                        ctx.progress(0.3 + 0.7 * float(msg.get("p", 0)), msg.get("msg", method))
+                if not self.ready:
+                    ctx.progress(0.3, f"{method}: warming up the embedding process "
+                                      f"({time.perf_counter() - t0:.0f} s)")
+                if ctx.cancelled():
+                    self.stop()  # the only way to interrupt UMAP; restarted for the next request
+                    return None
+                time.sleep(0.05)
+
+    def _read(self, proc, lines: list) -> None:
+        for line in proc.stdout:
+            try:
+                msg = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            lines.append(msg)
+            if msg.get("done") or "error" in msg:
+                return
+        lines.append(None)
+
+    def stop(self) -> None:
+        with self._lock:
+            if self.proc is not None and self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait(5)
+            self.proc = None
+            self.ready = False
+
+
+class Session:
+    """Model + last motion + embedding server, shared by the worker's jobs."""
+
+    def __init__(self, model=None, embed_server: bool = True):
+        self.model = model
+        self.last_motion: MotionResult | None = None
+        self.embedder = EmbedServer() if embed_server else None
+        self._lock = threading.Lock()
+
+    def require_model(self):
+        if self.model is None:
+            raise CheckpointError("no checkpoint is loaded")
+        return self.model
+
+    # --- jobs -------------------------------------------------------------------------------
+    def load(self, path: str, ctx) -> ModelInfo:
+        from modi.model import Model
+
+        ctx.progress(0.1, f"loading {Path(path).name}")
+        model = Model.load(path)
+        self.model, self.last_motion = model, None
+        ctx.tag = model.hash
+        sk = model.skeleton
+        return ModelInfo(str(path), model.hash, list(sk.names), np.asarray(sk.parents), tuple(sk.feet),
+                         model.n_latent, model.latent_dim, model.meta.get("iteration"), rest_pose(model))
+
+    def motion(self, spec: dict, ctx) -> MotionResult:
+        model = self.require_model()
+        ctx.tag = model.hash
+        res = compute_motion(model, spec, progress=ctx.progress)
+        res.version = ctx.version
+        self.last_motion = res
+        return res
+
+    def build_map(self, params: dict, ctx):
+        model = self.require_model()
+        ctx.tag = model.hash
+        n, method, k = int(params["n"]), params["method"], int(params["k"])
+        dirs = cache_dirs(model.path)
+        key = cache_key(model.hash, n, 0, method, k, 1.0)
+        for d in dirs:
+            hit = load_cached(d, key)
+            if hit is not None:
+                return MapResult(hit, "final", True, True, str(d))
+        ctx.progress(0.02, f"sampling {n} latents")
+        seeds = np.arange(n, dtype=np.int64)
+        w = model.map(model.z(seeds.tolist())).cpu().numpy().astype(np.float32)
+        pca = MapData(w, seeds, quick_pca(w), np.zeros(n, np.int32), "pca", k)
+        ctx.post(MapResult(pca, "pca", False), "pca")
+        if ctx.cancelled():
+            return cancelled_marker()
+        if self.embedder is not None and method != "pca":
+            self.embedder.start()  # it warms up (numba) while we cluster
+        ctx.progress(0.2, f"k-means, k={k}")
+        from threadpoolctl import threadpool_limits
+
+        from modi.latent_map import cluster
+        with threadpool_limits(1):
+            labels = cluster(w, k)
+        pca = MapData(w, seeds, pca.coords, labels, "pca", k)
+        if method == "pca":
+            path = writable_cache_dir(dirs)
+            save_cached(path, key, pca)
+            return MapResult(pca, "final", True, False, str(path))
+        ctx.post(MapResult(pca, "clusters", True), "clusters")
+        if ctx.cancelled():
+            return cancelled_marker()
+        if self.embedder is None:
+            from modi.latent_map import embed
+            coords = embed(w, method, progress=lambda f, m: ctx.progress(0.3 + 0.7 * f, m))
+        else:
+            coords = self.embedder.run(w, method, ctx)
+            if coords is None:
+                return cancelled_marker()
+        data = MapData(w, seeds, coords, labels, method, k)
+        path = writable_cache_dir(dirs)
+        save_cached(path, key, data)
+        return MapResult(data, "final", True, False, str(path))
+
+    def export_bvh(self, payload: dict, ctx) -> str:
+        from modi.bvh import write_bvh
+
+        model = self.require_model()
+        motion = payload.get("motion") or self.last_motion
+        if motion is None or motion.batch is None:
+            raise ModiError("nothing to export yet (no motion has been generated)")
+        i = int(payload.get("index", 0))
+        if not 0 <= i < len(motion.batch):
+            raise ModiError(f"export: agent {i} does not exist (0..{len(motion.batch) - 1})")
+        path = Path(payload["path"])
+        if path.suffix.lower() != ".bvh":
+            raise ModiError(f"{path}: BVH export needs a .bvh file name")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_bvh(path, model.to_bvh(motion.batch, i))
+        return str(path)
+
+    def close(self) -> None:
+        if self.embedder is not None:
+            self.embedder.stop()
+
+
+def make_worker(session: Session, rest: dict | None = None) -> Worker:
+    """The explorer's worker; rest e.g. {"motion": 0.6} paces back-to-back motions (see Worker)."""
+    return Worker({
+        "load": ("fast", lambda p, ctx: session.load(p, ctx)),
+        "motion": ("fast", lambda p, ctx: session.motion(p, ctx)),
+        "export": ("fast", lambda p, ctx: session.export_bvh(p, ctx)),
+        "map": ("slow", lambda p, ctx: session.build_map(p, ctx)),
+    }, rest=rest)

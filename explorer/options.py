@@ -1,0 +1,62 @@
+"""Command-line helpers shared by the window and the headless path (no heavy imports here, so
+bad arguments fail before torch loads)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from modi.errors import ModiError, RenderError
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_CKPT = REPO / "assets" / "default.safetensors"
+NO_CKPT_HELP = (
+    "no checkpoint found. Pass --ckpt PATH, set MODI_CKPT=PATH, or put a trained checkpoint at "
+    f"{DEFAULT_CKPT}. To train one: `modi data prepare SOURCES --out data/train.npz` then "
+    "`modi train --data data/train.npz --out runs/mine` and use runs/mine/checkpoint.safetensors."
+)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ModiError(f"--size: expected WIDTHxHEIGHT like 1280x720, got {text!r}") from None
+    if not (0 < w <= 8192 and 0 < h <= 8192):
+        raise ModiError(f"--size: {w}x{h} is out of range (1..8192)")
+    return w, h
+
+
+def check_outputs(screenshot, video, frames: int, size) -> None:
+    """Fail fast (before loading anything) on requests that cannot produce a file."""
+    if not screenshot and not video:
+        raise ModiError("--headless needs --screenshot OUT.png and/or --video OUT.mp4")
+    if video:
+        if frames < 1:
+            raise RenderError(f"{video}: --frames must be at least 1, got {frames}")
+        if size[0] % 2 or size[1] % 2:
+            raise RenderError(f"{video}: video size must be even (libx264/yuv420p), got {size[0]}x{size[1]}; "
+                              f"try --size {size[0] + size[0] % 2}x{size[1] + size[1] % 2}")
+
+
+def resolve_checkpoint(arg: str | None) -> str:
+    """--ckpt, else $MODI_CKPT, else assets/default.safetensors; ModiError with help if none."""
+    for source, value in (("--ckpt", arg), ("MODI_CKPT", os.environ.get("MODI_CKPT"))):
+        if value:
+            if not Path(value).is_file():
+                raise ModiError(f"{source}: {value}: no such checkpoint file")
+            return str(Path(value).resolve())
+    if DEFAULT_CKPT.is_file():
+        return str(DEFAULT_CKPT)
+    raise ModiError(NO_CKPT_HELP)
+
+
+def limit_threads() -> None:
+    """One BLAS thread (OpenBLAS' spinning workers make numpy ~10x slower when the UI, the
+    generator and the embedding share the CPU) and the same torch thread count in the window and
+    headless paths, so both synthesise bit-identical motions."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+    torch.set_num_threads(max(1, min(4, (os.cpu_count() or 2) - 1)))

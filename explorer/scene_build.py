@@ -1,0 +1,135 @@
+"""State + motion result -> the SceneFrame and camera to draw (shared by the window and headless).
+
+Pure numpy: no GL calls happen here, so the window's 3D view and ``--headless`` screenshots come
+from the very same function.
+"""
+
+from __future__ import annotations
+
+import colorsys
+from dataclasses import dataclass
+
+import numpy as np
+
+from .latents import GHOST_ROLES, MotionResult
+from .render.camera import OrbitCamera
+from .render.scene import PALETTE, SceneFrame
+from .state import ExplorerState
+
+TRAIL_FRAMES = 24
+FPS = 30.0
+
+
+def cluster_colors(k: int) -> np.ndarray:
+    """(k, 3) colours: the scene palette, then golden-ratio hues."""
+    out = np.zeros((max(k, 1), 3), np.float32)
+    for i in range(len(out)):
+        out[i] = PALETTE[i] if i < len(PALETTE) else colorsys.hsv_to_rgb((i * 0.618034) % 1.0, 0.55, 0.85)
+    return out
+
+
+def psi_color(psi: float) -> np.ndarray:
+    """Blue at ψ = 0 through grey to orange at ψ = 1.5."""
+    u = float(np.clip(psi / 1.5, 0, 1))
+    return (np.array([0.25, 0.5, 0.95]) * (1 - u) + np.array([0.95, 0.5, 0.2]) * u).astype(np.float32)
+
+
+@dataclass
+class Skeleton:
+    """What the scene needs of the model's skeleton."""
+
+    names: list
+    parents: np.ndarray
+    feet: tuple
+    rest: np.ndarray | None = None  # (J, 3): fixes bone sizes and the mannequin (else the renderer
+    # takes the first pose it sees, so the look would depend on what was shown before)
+
+
+def frame_indices(state: ExplorerState, motion: MotionResult) -> np.ndarray:
+    """(B,) integer frame per character (playback frame + its offset; wraps when looping)."""
+    t = motion.n_frames
+    f = int(np.floor(state.playback.frame)) + np.asarray(motion.offsets, np.int64)
+    return f % t if state.playback.loop else np.clip(f, 0, t - 1)
+
+
+def placed_joints(motion: MotionResult) -> np.ndarray:
+    """(B, T, J, 3) joints moved to each character's layout position."""
+    j = np.asarray(motion.joints, np.float32).copy()
+    j[..., 0] += motion.positions[:, None, None, 0]
+    j[..., 2] += motion.positions[:, None, None, 1]
+    return j
+
+
+def auto_camera(motion: MotionResult, aspect: float) -> OrbitCamera:
+    """The default view: turntable camera framing every character over the whole clip."""
+    cam = OrbitCamera()
+    pts = placed_joints(motion)
+    main = [i for i, r in enumerate(motion.roles) if r not in GHOST_ROLES]
+    if len(main) > 1 and not motion.roles[0].startswith("psi="):
+        cam.pitch_deg = 32.0  # a crowd reads better from a little higher
+    cam.frame(pts[main].reshape(-1, 3) if len(main) > 1 else pts.reshape(-1, 3), aspect=aspect, margin=1.05)
+    return cam
+
+
+def camera_for(state: ExplorerState, motion: MotionResult | None, aspect: float) -> OrbitCamera:
+    """The camera the state asks for (auto-framed when state.camera is None), following the main
+    character when style.follow is on."""
+    if state.camera is not None:
+        cam = OrbitCamera.from_dict(state.camera)
+    elif motion is not None:
+        cam = auto_camera(motion, aspect)
+    else:
+        cam = OrbitCamera()
+    if state.style.follow and motion is not None:
+        i = frame_indices(state, motion)[0]
+        hips = placed_joints(motion)[0, i, 0]
+        cam.target = np.array([hips[0], cam.target[1], hips[2]], np.float32)
+    return cam
+
+
+def build_scene(state: ExplorerState, motion: MotionResult, skeleton: Skeleton,
+                aspect: float = 16 / 9) -> tuple[SceneFrame, OrbitCamera, list]:
+    """-> (SceneFrame, camera, labels): labels are (world xyz, text) for an on-screen overlay.
+    A single character picked on the map wears its cluster's colour."""
+    joints_all = placed_joints(motion)
+    fi = frame_indices(state, motion)
+    b = np.arange(len(fi))
+    pose = joints_all[b, fi]
+    roles = list(motion.roles)
+    body = np.array([r not in GHOST_ROLES for r in roles])
+    colors = PALETTE[np.arange(len(roles)) % len(PALETTE)].copy()
+    labels = []
+    if roles and roles[0].startswith("psi="):
+        for i, r in enumerate(roles):
+            colors[i] = psi_color(float(r[4:]))
+            labels.append((pose[i, :, :].max(0) * [0, 1, 0] + pose[i, 0] * [1, 0, 1] + [0, 0.25, 0], f"ψ {r[4:]}"))
+    elif state.crowd.n == 1:
+        c = state.latent.cluster
+        if c is not None and state.view == "single":
+            colors[0] = cluster_colors(max(state.map.k, c + 1))[c]
+        else:
+            colors[0] = PALETTE[0]
+    for i, r in enumerate(roles):
+        if r in GHOST_ROLES:
+            labels.append((pose[i].max(0) * [0, 1, 0] + pose[i, 0] * [1, 0, 1] + [0, 0.25, 0], r[-1]))
+    main = np.flatnonzero(body)
+    contacts = None
+    if state.style.show_contacts:
+        contacts = np.asarray(motion.contacts, np.float32)[b, fi][main]
+    trail = None
+    if state.style.show_trail:
+        k = np.arange(TRAIL_FRAMES)[::-1]
+        if state.playback.loop:
+            idx = fi[:, None] - k[None]
+            idx = np.where(idx < 0, 0, idx)  # trails do not wrap back through the clip end
+        else:
+            idx = np.clip(fi[:, None] - k[None], 0, motion.n_frames - 1)
+        trail = joints_all[b[:, None], idx, 0][main]
+    ghost = pose[~body] if (~body).any() else None
+    frame = SceneFrame(
+        joints=pose[main], parents=np.asarray(skeleton.parents), style=state.style.shape,
+        colors=colors[main], contacts=contacts, foot_joints=np.asarray(skeleton.feet, np.int64),
+        trail=trail, ghost=ghost, selected=0 if len(main) > 1 and not roles[0].startswith("psi=") else None,
+        joint_names=tuple(skeleton.names), rest=skeleton.rest,
+    )
+    return frame, camera_for(state, motion, aspect), labels

@@ -1,0 +1,328 @@
+"""Everything on screen as one dataclass tree, with JSON load/save and validation.
+
+The state is pure data (no model, no GL): widgets read it, the controller alone changes it, the
+worker and the scene builder consume it.  Latents are stored self-contained: an integer seed and/or
+a W vector (base64 of little-endian float32), so a saved file reproduces the same motion.
+
+    s = ExplorerState()
+    s.psi = 0.5
+    save_state(s, "view.json")
+    assert load_state("view.json") == s
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from modi.errors import ModiError
+
+STATE_VERSION = 1
+VIEWS = ("single", "interp", "mix", "psi_strip")
+LAYOUTS = ("grid", "circle", "random")
+SHAPES = ("stick", "skinned")
+METHODS = ("umap", "tsne", "pca")
+CLICK_ACTIONS = ("current", "A", "B")
+INTERP_METHODS = ("lerp", "slerp")
+
+
+class StateError(ModiError):
+    """A state file or value is malformed (the message names the field)."""
+
+
+def encode_w(w) -> str:
+    """(D,) float array -> base64 of float32 little-endian bytes."""
+    a = np.ascontiguousarray(np.asarray(w, dtype="<f4").reshape(-1))
+    return base64.b64encode(a.tobytes()).decode("ascii")
+
+
+def decode_w(text: str, where: str = "w") -> np.ndarray:
+    """Inverse of encode_w; raises StateError on bad input."""
+    try:
+        raw = base64.b64decode(text.encode("ascii"), validate=True)
+    except Exception as exc:
+        raise StateError(f"{where}: not valid base64 ({exc})") from exc
+    if len(raw) == 0 or len(raw) % 4:
+        raise StateError(f"{where}: {len(raw)} bytes is not a whole number of float32 values")
+    w = np.frombuffer(raw, dtype="<f4").astype(np.float32)
+    if not np.all(np.isfinite(w)):
+        raise StateError(f"{where}: contains NaN or infinity")
+    return w
+
+
+@dataclass
+class Latent:
+    """One latent: W (base64) wins over seed when both are set; map_index/map_xy say where it
+    came from on the map (for markers); label is a human description."""
+
+    seed: int | None = 0
+    w: str | None = None
+    map_index: int | None = None
+    map_xy: list | None = None
+    cluster: int | None = None  # the map cluster it belongs to (colours the character)
+    label: str = "seed 0"
+
+    def has_value(self) -> bool:
+        return self.w is not None or self.seed is not None
+
+
+@dataclass
+class Interp:
+    a: Latent | None = None
+    b: Latent | None = None
+    t: float = 0.5
+    method: str = "lerp"  # 'lerp' in W | 'slerp' in Z (both endpoints need seeds)
+    pingpong: bool = False
+    period_s: float = 4.0  # one 0 -> 1 -> 0 cycle of the ping-pong autoplay
+    crossover: int = 7  # style mixing: W+ slots [0, crossover) from A, the rest from B
+
+
+@dataclass
+class Crowd:
+    n: int = 1
+    layout: str = "grid"
+    spacing: float = 1.5  # metres between neighbours
+    jitter: float = 0.3  # sigma of the latent jitter around the shown W
+    time_offsets: bool = True
+    seed: int = 0
+
+
+@dataclass
+class Playback:
+    frame: float = 0.0
+    playing: bool = True
+    speed: float = 1.0
+    loop: bool = True
+
+
+@dataclass
+class Style:
+    shape: str = "stick"
+    clean_feet: bool = False
+    show_trail: bool = True
+    show_contacts: bool = True
+    show_ghosts: bool = True  # interpolation view: A and B as ghosts beside the blend
+    follow: bool = False  # camera target follows the character
+    ui_scale: float = 1.0
+
+
+@dataclass
+class MapParams:
+    n: int = 4096
+    method: str = "umap"
+    k: int = 8
+    selected: int | None = None
+    hovered: int | None = None
+    click_action: str = "current"  # what a map click sets: the current latent, A or B
+    cluster: int | None = None  # 'play cluster': the cluster being cycled
+    cluster_pos: int = 0
+
+
+@dataclass
+class ExplorerState:
+    version: int = STATE_VERSION
+    checkpoint: str = ""
+    checkpoint_hash: str = ""
+    view: str = "single"
+    latent: Latent = field(default_factory=Latent)
+    psi: float = 0.7
+    psi_strip: list = field(default_factory=lambda: [0.0, 0.35, 0.7, 1.0, 1.3])
+    interp: Interp = field(default_factory=Interp)
+    crowd: Crowd = field(default_factory=Crowd)
+    camera: dict | None = None  # OrbitCamera.to_dict(); None = frame the motion automatically
+    playback: Playback = field(default_factory=Playback)
+    style: Style = field(default_factory=Style)
+    map: MapParams = field(default_factory=MapParams)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d) -> "ExplorerState":
+        if not isinstance(d, dict):
+            raise StateError(f"state must be a JSON object, got {type(d).__name__}")
+        if "version" not in d:
+            raise StateError("state has no 'version' field (is this an explorer state file?)")
+        v = d["version"]
+        if not isinstance(v, int) or v < 1:
+            raise StateError(f"version: expected a positive integer, got {v!r}")
+        if v > STATE_VERSION:
+            raise StateError(f"version {v} was written by a newer explorer (this one reads {STATE_VERSION})")
+        s = _build(cls, d, "state")
+        validate(s)
+        return s
+
+    def copy(self) -> "ExplorerState":
+        return ExplorerState.from_dict(json.loads(json.dumps(self.to_dict())))
+
+
+_NESTED = {"latent": Latent, "a": Latent, "b": Latent, "interp": Interp, "crowd": Crowd,
+           "playback": Playback, "style": Style, "map": MapParams}
+
+
+def _build(cls, d: dict, where: str):
+    if not isinstance(d, dict):
+        raise StateError(f"{where}: expected an object, got {type(d).__name__}")
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise StateError(f"{where}: unknown field(s) {', '.join(unknown)}")
+    kw = {}
+    for name, value in d.items():
+        sub = _NESTED.get(name)
+        if sub is not None and value is not None:
+            value = _build(sub, value, f"{where}.{name}")
+        kw[name] = value
+    return cls(**kw)
+
+
+# ---------------------------------------------------------------------------------- validation
+def _num(where: str, v, lo: float, hi: float, integer: bool = False):
+    ok_type = isinstance(v, int) if integer else isinstance(v, (int, float))
+    if isinstance(v, bool) or not ok_type or not math.isfinite(v):
+        raise StateError(f"{where}: expected {'an integer' if integer else 'a number'}, got {v!r}")
+    if not lo <= v <= hi:
+        raise StateError(f"{where}: {v!r} is outside [{lo}, {hi}]")
+
+
+def _choice(where: str, v, options) -> None:
+    if v not in options:
+        raise StateError(f"{where}: {v!r} is not one of {', '.join(options)}")
+
+
+def _flag(where: str, v) -> None:
+    if not isinstance(v, bool):
+        raise StateError(f"{where}: expected true/false, got {v!r}")
+
+
+def _opt_int(where: str, v, lo=0, hi=2**63 - 1) -> None:
+    if v is not None:
+        _num(where, v, lo, hi, integer=True)
+
+
+def _latent(where: str, lat: Latent | None, required: bool) -> None:
+    if lat is None:
+        if required:
+            raise StateError(f"{where}: missing")
+        return
+    _opt_int(f"{where}.seed", lat.seed, 0, 2**32 - 1)
+    if lat.w is not None:
+        if not isinstance(lat.w, str):
+            raise StateError(f"{where}.w: expected a base64 string, got {type(lat.w).__name__}")
+        decode_w(lat.w, f"{where}.w")
+    if not lat.has_value():
+        raise StateError(f"{where}: needs a seed or a w")
+    _opt_int(f"{where}.map_index", lat.map_index)
+    _opt_int(f"{where}.cluster", lat.cluster, 0, 64)
+    if lat.map_xy is not None and (not isinstance(lat.map_xy, (list, tuple)) or len(lat.map_xy) != 2):
+        raise StateError(f"{where}.map_xy: expected [x, y], got {lat.map_xy!r}")
+    if not isinstance(lat.label, str):
+        raise StateError(f"{where}.label: expected a string")
+
+
+def validate(s: ExplorerState) -> ExplorerState:
+    """Raise StateError naming the first bad field; returns s."""
+    if s.version != STATE_VERSION:
+        raise StateError(f"version: expected {STATE_VERSION}, got {s.version!r}")
+    for name in ("checkpoint", "checkpoint_hash"):
+        if not isinstance(getattr(s, name), str):
+            raise StateError(f"{name}: expected a string")
+    _choice("view", s.view, VIEWS)
+    _latent("latent", s.latent, True)
+    _num("psi", s.psi, 0.0, 1.5)
+    if not isinstance(s.psi_strip, list) or not 1 <= len(s.psi_strip) <= 9:
+        raise StateError(f"psi_strip: expected a list of 1-9 values, got {s.psi_strip!r}")
+    for i, p in enumerate(s.psi_strip):
+        _num(f"psi_strip[{i}]", p, 0.0, 1.5)
+    it = s.interp
+    _latent("interp.a", it.a, False)
+    _latent("interp.b", it.b, False)
+    _num("interp.t", it.t, 0.0, 1.0)
+    _choice("interp.method", it.method, INTERP_METHODS)
+    _flag("interp.pingpong", it.pingpong)
+    _num("interp.period_s", it.period_s, 0.2, 120.0)
+    _num("interp.crossover", it.crossover, 0, 64, integer=True)
+    c = s.crowd
+    _num("crowd.n", c.n, 1, 256, integer=True)
+    _choice("crowd.layout", c.layout, LAYOUTS)
+    _num("crowd.spacing", c.spacing, 0.2, 20.0)
+    _num("crowd.jitter", c.jitter, 0.1, 0.8)
+    _flag("crowd.time_offsets", c.time_offsets)
+    _num("crowd.seed", c.seed, 0, 2**31 - 1, integer=True)
+    if s.camera is not None:
+        if not isinstance(s.camera, dict):
+            raise StateError("camera: expected an object or null")
+        tgt = s.camera.get("target", [0, 0, 0])
+        if not isinstance(tgt, (list, tuple)) or len(tgt) != 3:
+            raise StateError(f"camera.target: expected [x, y, z], got {tgt!r}")
+        for k, v in s.camera.items():
+            for x in (v if k == "target" else [v]):
+                _num(f"camera.{k}", x, -1e6, 1e6)
+    p = s.playback
+    _num("playback.frame", p.frame, 0.0, 1e6)
+    _flag("playback.playing", p.playing)
+    _num("playback.speed", p.speed, 0.05, 8.0)
+    _flag("playback.loop", p.loop)
+    st = s.style
+    _choice("style.shape", st.shape, SHAPES)
+    for name in ("clean_feet", "show_trail", "show_contacts", "show_ghosts", "follow"):
+        _flag(f"style.{name}", getattr(st, name))
+    _num("style.ui_scale", st.ui_scale, 0.5, 3.0)
+    m = s.map
+    _num("map.n", m.n, 16, 20000, integer=True)
+    _choice("map.method", m.method, METHODS)
+    _num("map.k", m.k, 1, 64, integer=True)
+    _opt_int("map.selected", m.selected)
+    _opt_int("map.hovered", m.hovered)
+    _choice("map.click_action", m.click_action, CLICK_ACTIONS)
+    _opt_int("map.cluster", m.cluster)
+    _num("map.cluster_pos", m.cluster_pos, 0, 2**31 - 1, integer=True)
+    return s
+
+
+# ---------------------------------------------------------------------------------- files
+def save_state(state: ExplorerState, path) -> Path:
+    """Validate and write state as JSON atomically (temp file in the same folder + os.replace)."""
+    validate(state)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(state.to_dict(), indent=1) + "\n"
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_state(path) -> ExplorerState:
+    """Read and validate a state file; StateError names the file and the bad field."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise StateError(f"{path}: no such state file") from None
+    except OSError as exc:
+        raise StateError(f"{path}: cannot read ({exc})") from exc
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise StateError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from exc
+    try:
+        return ExplorerState.from_dict(data)
+    except StateError as exc:
+        raise StateError(f"{path}: {exc}") from exc
+    except TypeError as exc:
+        raise StateError(f"{path}: {exc}") from exc

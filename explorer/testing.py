@@ -1,0 +1,183 @@
+"""Scripted UI runs for tests and measurements (``modi-explorer --test-script S.json``).
+
+Input goes through imgui's event queue (``io.add_mouse_pos_event`` in one frame, the button down
+in the next, up in the one after), exactly like a user.  A script is a JSON list of steps:
+
+    {"wait": "motion" | "map" | "map_final", "timeout": 60}   frames until the condition holds
+    {"frames": 10}                                            just run frames
+    {"click_map_point": 12}                                   click map sample 12
+    {"click_map_xy": [0.5, 0.5]}                              click a map position
+    {"drag": "psi_slider", "from": 0.1, "to": 0.9, "frames": 40}   drag across a recorded widget
+    {"key": "space"}                                          press and release a key
+    {"screenshot": "out.png"}                                 the whole window
+    {"save_state": "s.json"}
+    {"ctl": "set_crowd", "kwargs": {"n": 16}}                   call a controller intent
+    {"help": true}                                            show / hide the help overlay
+
+The report (JSON) has timings, the final selection/state and per-step measurements.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+from imgui_bundle import imgui
+
+
+class Runner:
+    def __init__(self, app):
+        self.app = app
+        app.idle_wait = False
+        self.report: dict = {"steps": [], "errors": []}
+        self._t0 = app.t_start
+        self._marks: dict = {}
+        app.hooks.append(self._watch)
+
+    def _watch(self, app) -> None:  # runs every frame
+        ctl, now = app.ctl, time.perf_counter() - self._t0
+        if ctl.model_info is not None:
+            self._marks.setdefault("model_loaded_s", now)
+        if ctl.map is not None:
+            self._marks.setdefault("map_first_s", now)
+            if ctl.map_stage == "final":
+                self._marks.setdefault("map_final_s", now)
+        if ctl.motion is not None:
+            self._marks.setdefault("first_motion_s", now)
+
+    def frames(self, n: int) -> list[float]:
+        return [self.app.frame() for _ in range(int(n))]
+
+    def wait(self, what: str, timeout: float) -> float:
+        ctl, t0 = self.app.ctl, time.perf_counter()
+        self.app.frame()  # let the controller submit what the last step changed
+        cond = {"motion": lambda: ctl.motion is not None and not ctl.motion_pending,
+                "map": lambda: ctl.map is not None,
+                "map_final": lambda: ctl.map_stage == "final"}[what]
+        while not cond():
+            if time.perf_counter() - t0 > timeout:
+                raise TimeoutError(f"waited {timeout} s for {what}")
+            self.app.frame()
+            time.sleep(0.005)
+        self.frames(2)
+        return time.perf_counter() - t0
+
+    def _click(self, x: float, y: float, button: int = 0) -> dict:
+        io = imgui.get_io()
+        io.add_mouse_pos_event(x, y)
+        self.app.frame()
+        v0 = self.app.ctl._shown_version
+        io.add_mouse_button_event(button, True)
+        t_down = time.perf_counter()
+        self.app.frame()
+        ctl = self.app.ctl
+        shown = time.perf_counter() if ctl._shown_version != v0 else None  # drawn in the click's frame
+        while ctl._shown_version == v0 and time.perf_counter() - t_down < 5.0:
+            self.app.frame()
+            shown = time.perf_counter()
+        io.add_mouse_button_event(button, False)
+        self.app.frame()
+        return {"click_to_motion_ms": (shown - t_down) * 1000,
+                "worker_latency_ms": (ctl.last_click_latency or 0) * 1000}
+
+    def map_point_screen(self, xy) -> tuple[float, float]:
+        x0, y0, x1, y1 = self.app.ui.rects["map_image"]
+        return x0 + float(xy[0]) * (x1 - x0), y0 + (1 - float(xy[1])) * (y1 - y0)
+
+    def drag(self, name: str, a: float, b: float, n: int) -> dict:
+        io = imgui.get_io()
+        x0, y0, x1, y1 = self.app.ui.rects[name]
+        y = (y0 + y1) / 2
+        xs = x0 + (x1 - x0) * np.linspace(a, b, int(n))
+        io.add_mouse_pos_event(float(xs[0]), y)
+        self.app.frame()
+        io.add_mouse_button_event(0, True)
+        self.app.frame()
+        times, versions = [], set()
+        for x in xs[1:]:
+            io.add_mouse_pos_event(float(x), y)
+            times.append(self.app.frame())
+            versions.add(self.app.ctl._shown_version)
+        io.add_mouse_button_event(0, False)
+        self.app.frame()
+        t = np.asarray(times)
+        return {"frames": len(t), "mean_ms": float(t.mean() * 1000), "p95_ms": float(np.percentile(t, 95) * 1000),
+                "max_ms": float(t.max() * 1000), "fps_mean": float(1 / t.mean()),
+                "motions_shown_during_drag": len(versions)}
+
+    def key(self, name: str) -> None:
+        io, k = imgui.get_io(), getattr(imgui.Key, name)
+        io.add_key_event(k, True)
+        self.app.frame()
+        io.add_key_event(k, False)
+        self.app.frame()
+
+    def step(self, s: dict) -> dict:
+        out: dict = {"step": s}
+        if "wait" in s:
+            out["seconds"] = self.wait(s["wait"], float(s.get("timeout", 60)))
+        elif "click_map_point" in s:
+            i = s["click_map_point"]
+            if i == "isolated":  # the sample farthest from its neighbours: unambiguous to click
+                m = self.app.ctl.map
+                _, d = m.nearest(m.coords, 2)
+                i = int(np.argmax(d[:, 1]))
+            i = int(i)
+            out["index"] = i
+            out.update(self._click(*self.map_point_screen(self.app.ctl.map.coords[i])))
+        elif "click_map_xy" in s:
+            out.update(self._click(*self.map_point_screen(s["click_map_xy"])))
+        elif "drag" in s:
+            out.update(self.drag(s["drag"], float(s.get("from", 0.1)), float(s.get("to", 0.9)),
+                                 int(s.get("frames", 30))))
+        elif "key" in s:
+            self.key(s["key"])
+        elif "frames" in s:
+            t = self.frames(s["frames"])
+            out["mean_ms"] = float(np.mean(t) * 1000)
+        elif "screenshot" in s:
+            self.app.shot_path = s["screenshot"]
+            self.app.ui.requests.add("screenshot")
+            self.app.frame()
+        elif "ctl" in s:
+            getattr(self.app.ctl, s["ctl"])(*s.get("args", []), **s.get("kwargs", {}))
+        elif "help" in s:
+            self.app.ui.show_help = bool(s["help"])
+        elif "save_state" in s:
+            self.app.ctl.save_state(s["save_state"])
+        return out
+
+    def finish(self) -> dict:
+        ctl = self.app.ctl
+        r = self.report
+        r.update(self._marks)
+        r["t_start_epoch"] = self.app.t_start_epoch
+        r["selected"] = ctl.state.map.selected
+        r["latent_label"] = ctl.state.latent.label
+        r["psi"] = ctl.state.psi
+        r["view"] = ctl.state.view
+        r["map_stage"], r["map_method"] = ctl.map_stage, ctl.map.method if ctl.map is not None else None
+        r["map_from_cache"] = ctl.map_from_cache
+        r["errors"] += list(ctl.errors)
+        r["messages"] = ctl.messages[-20:]
+        r["window_size"] = list(self.app.glfw.get_window_size(self.app.window))
+        r["rects"] = {k: list(v) for k, v in self.app.ui.rects.items()}
+        ft = np.asarray(self.app.frame_times[5:] or [0])
+        r["frame_ms_median"] = float(np.median(ft) * 1000)
+        return r
+
+
+def run_script(app, script_path: str, report_path: str | None) -> dict:
+    steps = json.loads(open(script_path).read())
+    runner = Runner(app)
+    try:
+        for s in steps:
+            runner.report["steps"].append(runner.step(s))
+    except Exception as exc:  # reported, and the test fails on it
+        runner.report["errors"].append(f"{type(exc).__name__}: {exc}")
+    report = runner.finish()
+    if report_path:
+        with open(report_path, "w") as f:
+            json.dump(report, f, indent=1, default=str)
+    return report

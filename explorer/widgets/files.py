@@ -1,0 +1,46 @@
+"""Checkpoint, state save/load, BVH / video / screenshot export (file names typed in)."""
+
+from __future__ import annotations
+
+from imgui_bundle import imgui
+
+from .common import UI, dim, tip
+
+
+def _path(ui: UI, key: str, label: str) -> None:
+    imgui.set_next_item_width(-ui.font_px * 5.5)
+    _, ui.paths[key] = imgui.input_text(f"##{key}", ui.paths[key])
+    imgui.same_line()
+
+
+def draw(ui: UI) -> None:
+    ctl = ui.ctl
+    info = ctl.model_info
+    dim(f"checkpoint: {info.path} ({info.hash}, it {info.iteration})" if info else "no checkpoint loaded")
+    _path(ui, "ckpt", "checkpoint")
+    if imgui.button("Load ckpt"):
+        ctl.load_checkpoint(ui.paths["ckpt"])
+    imgui.separator_text("state")
+    _path(ui, "state", "state")
+    if imgui.button("Save"):
+        ctl.save_state(ui.paths["state"])
+    tip("Save everything on screen as JSON (Ctrl+S). modi-explorer --headless --state FILE renders it.")
+    imgui.same_line()
+    if imgui.button("Load"):
+        ctl.load_state(ui.paths["state"])
+    imgui.separator_text("export")
+    _path(ui, "bvh", "bvh")
+    if imgui.button("BVH"):
+        ctl.export_bvh(ui.paths["bvh"], 0)
+    tip("The shown motion (crowd: agent 0) as BVH at 30 fps.")
+    _path(ui, "video", "video")
+    if imgui.button("Video"):
+        ctl.export_video(ui.paths["video"], ui.video_frames, (1280, 720))
+    tip("mp4 1280x720 rendered by a headless child process from the current state.")
+    imgui.set_next_item_width(ui.font_px * 6)
+    _, ui.video_frames = imgui.input_int("video frames", ui.video_frames, 16, 64)
+    ui.video_frames = max(1, min(ui.video_frames, 3000))
+    _path(ui, "screenshot", "png")
+    if imgui.button("PNG"):
+        ui.requests.add("screenshot")
+    tip("Screenshot of the whole window (P).")

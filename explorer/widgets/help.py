@@ -1,0 +1,53 @@
+"""The help overlay (H): every shortcut and mouse binding."""
+
+from __future__ import annotations
+
+from imgui_bundle import imgui
+
+from .common import UI
+
+SHORTCUTS = (
+    ("Space", "play / pause"),
+    ("Left / Right", "previous / next frame (Shift: 10 frames)"),
+    ("Home / End", "first / last frame"),
+    ("[ / ]", "slower / faster"),
+    ("L", "loop on / off"),
+    ("F", "frame the character(s)"),
+    ("C", "camera follows the character"),
+    ("R", "reset the camera (auto-frame)"),
+    ("1 2 3 4", "view: current / interpolate A->B / style mix / ψ strip"),
+    ("A / B", "set endpoint A / B to the current motion"),
+    ("G", "random seed"),
+    ("N", "next sample of the playing cluster"),
+    ("P", "screenshot of the window"),
+    ("Ctrl+S", "save the state (file name in Files)"),
+    ("H / Esc", "show / hide this help"),
+    ("Left drag", "orbit the camera"),
+    ("Right drag, Shift+Left drag", "pan"),
+    ("Wheel", "zoom"),
+    ("Map: click a point", "play that sample"),
+    ("Map: click empty space", "blend the nearest samples' W"),
+    ("Map: right-click a point", "set it as A or B, play its cluster"),
+)
+
+
+def draw(ui: UI) -> None:
+    if not ui.show_help:
+        return
+    io = imgui.get_io()
+    imgui.set_next_window_pos(imgui.ImVec2(io.display_size.x / 2, io.display_size.y / 2), imgui.Cond_.always,
+                              imgui.ImVec2(0.5, 0.5))
+    imgui.set_next_window_bg_alpha(0.94)
+    flags = imgui.WindowFlags_.always_auto_resize | imgui.WindowFlags_.no_collapse | imgui.WindowFlags_.no_move
+    _, keep = imgui.begin("Help (H)", True, flags)
+    if imgui.begin_table("keys", 2, imgui.TableFlags_.row_bg | imgui.TableFlags_.borders_inner_v):
+        for key, what in SHORTCUTS:
+            imgui.table_next_row()
+            imgui.table_next_column()
+            imgui.text_colored(imgui.ImVec4(1.0, 0.85, 0.4, 1), key)
+            imgui.table_next_column()
+            imgui.text(what)
+        imgui.end_table()
+    imgui.end()
+    if keep is False:
+        ui.show_help = False

@@ -1,0 +1,258 @@
+"""State + controller + worker with a real (tiny) checkpoint, no window."""
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from explorer.controller import Controller
+from explorer.jobs import Session, make_worker
+from explorer.latents import crowd_layout, interpolate, latent_w
+from explorer.state import ExplorerState, Latent, StateError, decode_w, encode_w, load_state, save_state
+from explorer.worker import Worker
+
+
+def settle(ctl: Controller, timeout: float = 60.0) -> None:
+    """Run controller updates until the worker is idle and its results are in."""
+    end = time.monotonic() + timeout
+    while True:
+        ctl.update(0.0)
+        if not ctl.worker.busy():
+            ctl.update(0.0)
+            if not ctl.worker.busy():
+                return
+        assert time.monotonic() < end, "worker did not settle"
+        time.sleep(0.005)
+
+
+@pytest.fixture()
+def ctl(tiny_ckpt, cache_dir):
+    state = ExplorerState()
+    state.map.n, state.map.method, state.map.k = 96, "pca", 4
+    session = Session(embed_server=False)
+    c = Controller(state, make_worker(session))
+    c.load_checkpoint(tiny_ckpt)
+    settle(c)
+    assert c.model_info is not None and c.map_stage == "final" and c.motion is not None, c.messages
+    c.session = session
+    yield c
+    c.worker.close()
+
+
+def test_state_json_round_trip_and_clear_errors(tmp_path):
+    s = ExplorerState()
+    s.latent = Latent(seed=None, w=encode_w(np.linspace(-1, 1, 32)), label="W")
+    s.psi, s.crowd.n, s.camera = 0.4, 12, {"target": [0, 1, 0], "yaw_deg": 10.0, "pitch_deg": 5.0, "distance": 3.0}
+    path = save_state(s, tmp_path / "s.json")
+    assert load_state(path) == s
+    assert not list(tmp_path.glob(".*tmp")), "atomic write leaves no temp file"
+    np.testing.assert_array_equal(decode_w(load_state(path).latent.w), np.linspace(-1, 1, 32).astype(np.float32))
+    bad = json.loads(path.read_text())
+    for key, value, msg in (("psi", 2.5, "psi"), ("version", 99, "newer"), ("view", "nope", "view"),
+                            ("crowd", {"n": 0}, "crowd.n"), ("bogus", 1, "unknown field")):
+        d = dict(bad, **{key: value})
+        (tmp_path / "bad.json").write_text(json.dumps(d))
+        with pytest.raises(StateError, match=msg):
+            load_state(tmp_path / "bad.json")
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(StateError, match="not valid JSON"):
+        load_state(tmp_path / "bad.json")
+
+
+def test_clicking_a_map_point_selects_that_samples_w(ctl):
+    m = ctl.map
+    _, d = m.nearest(m.coords, 2)
+    i = int(np.argmax(d[:, 1]))  # an isolated point: the click cannot hit a neighbour
+    ctl.click_map(m.coords[i], pick_radius=0.01)
+    assert ctl.state.map.selected == i
+    np.testing.assert_array_equal(decode_w(ctl.state.latent.w), m.w[i])
+    settle(ctl)
+    ctl.set_psi(1.0)
+    settle(ctl)
+    assert np.array_equal(ctl.motion.w_plus[0], np.repeat(m.w[i][None], ctl.model_info.n_latent, 0))
+    assert ctl.last_click_latency is not None
+
+
+def test_click_in_empty_space_blends_the_nearest_samples(ctl):
+    xy = np.array([0.5, 0.5])
+    ctl.click_map(xy, pick_radius=0.0)
+    assert ctl.state.map.selected is None
+    np.testing.assert_allclose(decode_w(ctl.state.latent.w), ctl.map.blend_at(xy, k=8), rtol=0, atol=0)
+    settle(ctl)
+    assert ctl.motion.joints.shape[0] == 1
+
+
+def test_psi_zero_gives_w_avg_exactly(ctl):
+    ctl.set_seed(5)
+    ctl.set_psi(0.0)
+    settle(ctl)
+    w_avg = ctl.session.model.w_avg.numpy()
+    assert np.array_equal(ctl.motion.w_plus[0], np.broadcast_to(w_avg, ctl.motion.w_plus[0].shape))
+
+
+def test_interpolation_endpoints_are_exact(ctl):
+    m, model = ctl.map, ctl.session.model
+    ctl.set_psi(1.0)
+    ctl.set_endpoint("A", map_index=3)
+    w_b = m.blend_at([0.3, 0.7])
+    ctl.set_endpoint("B", w=w_b)
+    ctl.set_view("interp")
+    for t, want in ((0.0, m.w[3]), (1.0, w_b)):
+        ctl.set_t(t)
+        settle(ctl)
+        assert np.array_equal(ctl.motion.main_w[0], want), t
+        assert np.array_equal(ctl.motion.w_plus[0, 0], want)
+    ctl.set_t(0.25)
+    settle(ctl)
+    np.testing.assert_allclose(ctl.motion.main_w[0], 0.75 * m.w[3] + 0.25 * w_b, atol=1e-6)
+    assert ctl.motion.roles == ["main", "ghost A", "ghost B"]
+    # slerp in Z between two seeds: still exact at the ends
+    a, b = {"seed": 11, "w": None}, {"seed": 12, "w": None}
+    for t, lat in ((0.0, a), (1.0, b)):
+        assert np.array_equal(interpolate(model, a, b, t, "slerp"), latent_w(model, lat))
+    mid = interpolate(model, a, b, 0.5, "slerp")
+    assert np.isfinite(mid).all() and not np.array_equal(mid, latent_w(model, a))
+
+
+def test_style_mixing_takes_coarse_slots_from_a(ctl):
+    ctl.set_psi(1.0)
+    ctl.set_endpoint("A", map_index=1)
+    ctl.set_endpoint("B", map_index=2)
+    ctl.set_crossover(5)
+    ctl.set_view("mix")
+    settle(ctl)
+    wp = ctl.motion.w_plus[0]
+    assert np.array_equal(wp[:5], np.repeat(ctl.map.w[1][None], 5, 0))
+    assert np.array_equal(wp[5:], np.repeat(ctl.map.w[2][None], len(wp) - 5, 0))
+
+
+def test_worker_drops_stale_requests():
+    started, release = threading.Event(), threading.Event()
+
+    def slow(payload, ctx):
+        started.set()
+        release.wait(5)
+        return payload * 10
+
+    w = Worker({"motion": ("fast", slow)})
+    first = w.submit("motion", 1)
+    assert started.wait(5)
+    versions = [w.submit("motion", i) for i in range(2, 12)]  # queued while the first one runs
+    release.set()
+    assert w.wait_idle(10)
+    results = w.poll()
+    w.close()
+    assert [r.version for r in results] == [first, versions[-1]]
+    assert results[-1].value == 110 and w.dropped["motion"] == 9
+    assert w.ran["motion"] == [first, versions[-1]]
+
+
+def test_controller_shows_the_newest_motion_while_a_slider_moves(ctl):
+    ctl.set_crowd(n=16)
+    for k in range(20):  # a fast slider drag: one request per frame
+        ctl.set_psi(0.05 * k)
+        ctl.update(1 / 60)
+        time.sleep(0.002)
+    settle(ctl)
+    assert ctl.worker.dropped["motion"] > 0
+    assert ctl.motion.spec["psi"] == pytest.approx(0.95) and ctl.motion.joints.shape[0] == 16
+
+
+def test_crowd_layouts_jitter_and_time_offsets(ctl):
+    for layout in ("grid", "circle", "random"):
+        p = crowd_layout(40, layout, 1.5, seed=3)
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(40) * 1e9
+        assert p.shape == (40, 2) and d.min() >= 1.5 * 0.999, layout
+    ctl.set_psi(1.0)
+    ctl.select_map_point(7)
+    ctl.set_crowd(n=9, layout="circle", jitter=0.5, time_offsets=True, seed=4)
+    settle(ctl)
+    mo = ctl.motion
+    assert np.array_equal(mo.w_plus[0, 0], ctl.map.w[7]), "agent 0 is the shown W"
+    assert not np.array_equal(mo.w_plus[1], mo.w_plus[2]) and mo.offsets[0] == 0 and mo.offsets[1:].any()
+
+
+def test_playback_is_time_based_and_loops(ctl):
+    p = ctl.state.playback
+    p.frame, p.playing, p.speed, p.loop = 0.0, True, 1.0, True
+    ctl.update(0.5)  # half a second at 30 fps
+    assert p.frame == pytest.approx(15.0)
+    ctl.update(2.0)
+    assert p.frame == pytest.approx((15 + 60) % 64)
+    ctl.toggle_play()
+    ctl.step_frame(+1)
+    assert not p.playing and p.frame == 12
+    ctl.set_loop(False)
+    ctl.toggle_play()
+    ctl.update(10.0)
+    assert p.frame == 63 and not p.playing
+
+
+def test_play_cluster_cycles_its_members(ctl):
+    c = int(ctl.map.labels[0])
+    members = ctl.map.members(c)
+    ctl.play_cluster(c)
+    assert ctl.state.map.selected == members[0]
+    ctl.update(64 / 30 + 0.01)  # one loop of the clip
+    assert ctl.state.map.selected == members[1 % len(members)]
+
+
+def test_map_comes_from_the_cache_quickly(ctl):
+    w = make_worker(Session(embed_server=False))
+    c2 = Controller(ctl.state.copy(), w)
+    t0 = time.perf_counter()
+    c2.load_checkpoint(ctl.model_info.path)
+    settle(c2)
+    assert c2.map_from_cache and c2.map_stage == "final"
+    assert time.perf_counter() - t0 < 5.0  # load + cache hit (the cache read itself is ms)
+    np.testing.assert_array_equal(c2.map.coords, ctl.map.coords)
+    w.close()
+
+
+@pytest.mark.gl
+def test_saved_and_loaded_state_renders_the_same_image(ctl, tmp_path, headless):
+    from explorer.headless import HeadlessSession
+
+    ctl.select_map_point(5)
+    ctl.set_psi(0.6)
+    ctl.set_crowd(n=3, layout="grid", spacing=1.2)
+    ctl.state.playback.frame = 17.0
+    settle(ctl)
+    ctl.orbit(25, 10)
+    path = ctl.save_state(tmp_path / "view.json")
+    images = []
+    for st in (ctl.state.copy(), load_state(path)):
+        hs = HeadlessSession(ctl.model_info.path, st)
+        images.append(hs.image(headless, (320, 200)))
+        hs.close()
+    assert images[0].shape == (200, 320, 3) and images[0].std() > 5
+    assert np.array_equal(images[0], images[1])
+
+
+def test_export_bvh_of_the_shown_motion(ctl, tmp_path):
+    from modi.bvh import read_bvh
+
+    ctl.select_map_point(2)
+    settle(ctl)
+    ctl.export_bvh(tmp_path / "out" / "motion.bvh")
+    settle(ctl)
+    data = read_bvh(tmp_path / "out" / "motion.bvh")
+    assert data.num_frames == ctl.motion.n_frames and abs(data.fps - 30) < 1e-3
+    ctl.export_bvh(tmp_path / "motion.txt")
+    settle(ctl)
+    assert any("needs a .bvh" in e for e in ctl.errors)
+
+
+@pytest.mark.gl
+def test_video_export_runs_in_a_child_process(ctl, tmp_path, need_egl):
+    ctl.export_video(tmp_path / "v.mp4", frames=3, size=(64, 48))
+    end = time.monotonic() + 120
+    while ctl._video is not None and time.monotonic() < end:
+        ctl.update(0.0)
+        time.sleep(0.05)
+    assert (tmp_path / "v.mp4").stat().st_size > 0, ctl.messages[-3:]
+    ctl.export_video(tmp_path / "odd.mp4", frames=3, size=(65, 48))
+    assert any("even" in e for e in ctl.errors) and not (tmp_path / "odd.mp4").exists()

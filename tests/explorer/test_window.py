@@ -1,0 +1,78 @@
+"""A real window under Xvfb (in a child process: EGL and GLX must not share one): click a map
+point through imgui's input queue, drag the ψ slider, screenshot, close."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from explorer.state import ExplorerState, save_state
+
+REPO = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.gl
+
+
+def test_window_click_drag_screenshot(tiny_ckpt, tmp_path, xvfb_display):
+    from PIL import Image
+
+    st = ExplorerState()
+    st.map.n, st.map.method, st.map.k = 256, "pca", 6
+    save_state(st, tmp_path / "start.json")
+    shot = tmp_path / "window.png"
+    script = [
+        {"wait": "motion", "timeout": 60},
+        {"wait": "map_final", "timeout": 60},
+        {"click_map_point": "isolated"},
+        {"frames": 3},
+        {"drag": "psi_slider", "from": 0.05, "to": 0.6, "frames": 30},
+        {"key": "space"},
+        {"key": "h"},
+        {"frames": 2},
+        {"screenshot": str(tmp_path / "help.png")},
+        {"key": "h"},
+        {"frames": 2},
+        {"save_state": str(tmp_path / "end.json")},
+        {"screenshot": str(shot)},
+    ]
+    (tmp_path / "script.json").write_text(json.dumps(script))
+    env = dict(os.environ, DISPLAY=xvfb_display, MODI_EXPLORER_CACHE=str(tmp_path / "cache"))
+    res = subprocess.run([sys.executable, "-m", "explorer.app", "--ckpt", str(tiny_ckpt), "--state",
+                          str(tmp_path / "start.json"), "--size", "1024x640", "--test-script",
+                          str(tmp_path / "script.json"), "--test-report", str(tmp_path / "report.json")],
+                         capture_output=True, text=True, cwd=REPO, timeout=180, env=env)
+    assert res.returncode == 0, res.stderr[-3000:]
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["errors"] == [], rep["errors"]
+    clicked = next(s for s in rep["steps"] if "click_map_point" in s["step"])
+    assert rep["selected"] == clicked["index"] and rep["latent_label"].startswith(f"map #{clicked['index']}")
+    drag = next(s for s in rep["steps"] if "drag" in s["step"])
+    assert abs(rep["psi"] - 0.7) > 0.05 and drag["motions_shown_during_drag"] >= 1
+    print(f"\nwindow: click->motion {clicked['click_to_motion_ms']:.0f} ms, drag {drag['fps_mean']:.1f} fps "
+          f"(p95 {drag['p95_ms']:.0f} ms)")
+    end = json.loads((tmp_path / "end.json").read_text())
+    assert end["playback"]["playing"] is False and end["map"]["selected"] == clicked["index"]
+    img = np.asarray(Image.open(shot).convert("RGB"))
+    assert img.shape == (640, 1024, 3)
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200, "panels, text and the 3D view are drawn"
+    x0, y0, x1, y1 = (int(v) for v in rep["rects"]["view"])
+    view = img[y0:y1, x0:x1]
+    r, b = view[..., 0].astype(int), view[..., 2].astype(int)
+    assert ((r - b > 60) & (r > 90)).sum() > 100, "the character is in the 3D view"
+    help_img = np.asarray(Image.open(tmp_path / "help.png").convert("RGB"))
+    assert np.abs(help_img.astype(int) - img.astype(int)).max(-1).mean() > 2, "the help overlay shows"
+
+    # the headless renderer draws the same 3D view from the saved state
+    res = subprocess.run([sys.executable, "-m", "explorer.app", "--headless", "--ckpt", str(tiny_ckpt), "--state",
+                          str(tmp_path / "end.json"), "--screenshot", str(tmp_path / "headless.png"),
+                          "--size", f"{x1 - x0}x{y1 - y0}"], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    hl = np.asarray(Image.open(tmp_path / "headless.png").convert("RGB")).astype(int)
+    top = int(rep["rects"]["timeline_window"][1]) - y0  # below: the timeline floats over the view
+    diff = np.abs(hl - view.astype(int)).max(-1)[40:top]  # above 40 px: the view's caption
+    frac = (diff > 2).mean()  # (a lone edge pixel may round differently between GLX and EGL)
+    assert frac < 1e-3, f"window and headless differ by up to {diff.max()} in {frac:.2%} of pixels"

@@ -1,0 +1,173 @@
+"""End-to-end evaluation commands on a tiny checkpoint, tiny dataset and tiny classifier."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from modi.checkpoint import load_checkpoint, save_checkpoint
+from modi.cli import main
+from modi.data import is_test_clip, load_dataset, prepare
+from modi.directions import load_directions
+from modi.evaluation.classifier import save_classifier, train_classifier
+from modi.evaluation.evaluate import KEYS
+from modi.evaluation.latent_eval import check_direction, cluster_scores, monotonic_fraction, purity
+from modi.generator import ModelConfig
+from modi.model import Model
+from modi.train import TrainConfig, Trainer
+from synth import walk_text
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """(dataset path, checkpoint path, classifier path): 2 labels, train and test clips."""
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("evaltiny")
+    src = root / "clips"
+    src.mkdir()
+    names, i = {"train": [], "test": []}, 0
+    while len(names["train"]) < 8 or len(names["test"]) < 3:
+        name = f"ds_{i}"
+        split = "test" if is_test_clip(name) else "train"
+        if len(names[split]) < (3 if split == "test" else 8):
+            names[split].append(name)
+        i += 1
+    for k, name in enumerate(names["train"] + names["test"]):
+        (src / f"{name}.bvh").write_text(walk_text(n_frames=100, seed=k, turn=0.4 * (k % 2)))
+        (src / f"{name}.json").write_text(json.dumps({"content": k % 2}))
+    data = root / "tiny.npz"
+    prepare([str(src)], str(data), workers=1, progress=False)
+    cfg = TrainConfig(batch=4, iters=1, ckpt_every=1000, sample_every=1000, log_every=1, device="cpu")
+    tr = Trainer(str(data), str(root / "run"), ModelConfig(width=0.25, latent_dim=32, n_mlp=2), cfg, progress=False)
+    tr.step()
+    ckpt = tr.save()
+    clf = train_classifier(load_dataset(data), epochs=1, batch=16, width=8, min_clips=2, log=lambda s: None)
+    clf_path = root / "clf.safetensors"
+    save_classifier(clf_path, clf)
+    return data, ckpt, clf_path
+
+
+def _run(capsys, *argv):
+    rc = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_eval_json_end_to_end(tiny, capsys):
+    data, ckpt, clf = tiny
+    rc, out, err = _run(capsys, "eval", "--ckpt", ckpt, "--data", data, "--classifier", clf, "--n", 40, "--json")
+    assert rc == 0, err
+    res = json.loads(out)
+    assert set(res) == {"generated", "real"}
+    for part in ("generated", "real"):
+        for k in KEYS:
+            assert np.isfinite(res[part][k]), (part, k, res[part])
+    assert res["generated"]["n"] == 40 and res["real"]["n"] == len(load_dataset(data).test)
+    assert res["real"]["fid"] >= 0 and 0 <= res["real"]["precision"] <= 1
+
+
+def test_eval_table_with_two_checkpoints_and_plot(tiny, capsys, tmp_path):
+    data, ckpt, clf = tiny
+    other = tmp_path / "copy.safetensors"
+    other.write_bytes(ckpt.read_bytes())
+    png = tmp_path / "hist.png"
+    rc, out, err = _run(capsys, "eval", "--ckpt", ckpt, "--ckpt", other, "--data", data, "--classifier", clf,
+                        "--n", 10, "--plot", png)
+    assert rc == 0, err
+    assert "real TEST vs TRAIN" in out and str(other) in out and str(ckpt) in out and png.stat().st_size > 0
+    rc, out, _ = _run(capsys, "eval", "--ckpt", ckpt, "--ckpt", other, "--data", data, "--classifier", clf,
+                      "--n", 10, "--json")
+    res = json.loads(out)
+    assert set(res) == {str(ckpt), str(other)} and res[str(ckpt)]["generated"] == res[str(other)]["generated"]
+
+
+def test_eval_refuses_other_skeleton(tiny, capsys, tmp_path):
+    data, ckpt, clf = tiny
+    tensors, meta = load_checkpoint(ckpt)
+    meta["skeleton"]["names"][15] = "Ankle_L"
+    bad = tmp_path / "otherskel.safetensors"
+    save_checkpoint(bad, tensors, meta)
+    rc, _, err = _run(capsys, "eval", "--ckpt", bad, "--data", data, "--classifier", clf, "--n", 8)
+    assert rc == 2 and "skeleton differs from the dataset" in err and "Ankle_L" in err
+
+
+def test_directions_end_to_end_with_cache(tiny, capsys):
+    data, ckpt, _ = tiny
+    args = ("directions", "--ckpt", ckpt, "--n", 120, "--attr", "right_wrist_verticality", "root_speed",
+            "--orthogonalize")
+    rc, out, err = _run(capsys, *args)
+    assert rc == 0, err
+    assert "motions synthesised" in out and "right_wrist_verticality" in out
+    path = ckpt.with_name(ckpt.stem + ".directions.safetensors")
+    dirs = load_directions(path)
+    assert {"right_wrist_verticality", "root_speed", "root_speed.ortho"} <= set(dirs)
+    d = dirs["right_wrist_verticality"]
+    assert np.linalg.norm(d.normal) == pytest.approx(1.0, abs=1e-5) and 0 <= d.val_accuracy <= 1
+    assert abs(dirs["root_speed.ortho"].normal @ d.normal) < 1e-5
+    assert d.metadata["params"]["ckpt_hash"] == Model.load(ckpt).hash
+    rc, out, _ = _run(capsys, "directions", "--ckpt", ckpt, "--n", 120, "--attr", "right_wrist_verticality")
+    assert rc == 0 and "from cached" in out
+    # a new attribute reuses the cached scores of every registered attribute (no new synthesis)
+    rc, out, _ = _run(capsys, "directions", "--ckpt", ckpt, "--n", 120, "--attr", "right_elbow_angle")
+    assert rc == 0 and "from cached" in out and "right_elbow_angle" in load_directions(path)
+    assert ckpt.with_name(ckpt.stem + ".attr_scores.npz").is_file()
+    # the monotonic check on this direction and attribute runs and reports a fraction
+    res = check_direction(Model.load(ckpt), d, "right_wrist_verticality", n=6, radius=2.0)
+    assert 0.0 <= res["monotonic"] <= 1.0 and len(res["mean_scores"]) == 7 and res["strict"] <= res["monotonic"]
+
+
+def test_monotonic_fraction_definition():
+    s = np.array([[0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6],      # rising
+                  [0, 0.1, 0.05, 0.3, 0.4, 0.5, 0.6],     # one small dip: within tol 0.1
+                  [0, 0.3, 0.1, 0.3, 0.4, 0.5, 0.6],      # dip of 0.2: fails
+                  [0.2] * 7])                               # flat: no net rise, fails
+    assert monotonic_fraction(s, 0.1) == 0.5 and monotonic_fraction(s, 0.0) == 0.25
+
+
+def test_purity_and_nmi_on_constructed_labels():
+    rng = np.random.default_rng(0)
+    centres = rng.normal(0, 20, (4, 16))
+    y = np.repeat(np.arange(4), 50)
+    x = centres[y] + rng.normal(0, 0.5, (200, 16))
+    assert purity(y, y) == 1.0 and purity(np.zeros(200), y) == 0.25
+    r = cluster_scores(x, {"true": y, "noise": rng.integers(0, 4, 200)}, k=4)
+    assert r["true"]["purity"] == 1.0 and r["true"]["nmi"] == pytest.approx(1.0)
+    assert r["true"]["chance_nmi"] < 0.1 and r["noise"]["nmi"] < 0.1 and sum(r["cluster_sizes"]) == 200
+
+
+def test_eval_clusters_cli(tiny, capsys, tmp_path):
+    data, ckpt, clf = tiny
+    rc, out, err = _run(capsys, "eval-clusters", "--ckpt", ckpt, "--classifier", clf, "--n", 24, "--k", 3, "--json")
+    assert rc == 0, err
+    g = json.loads(out)["generated"]
+    assert g["k"] == 3 and sum(g["cluster_sizes"]) == 24
+    assert 0 < g["predicted"]["purity"] <= 1 and 0 <= g["predicted"]["nmi"] <= 1
+
+
+@pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
+def test_eval_clusters_with_encoder(tiny, capsys, tmp_path):
+    enc = pytest.importorskip("modi.encoder")
+    if not all(hasattr(enc, f) for f in ("build_encoder", "save_encoder", "invert")):
+        pytest.skip("modi.encoder lacks build_encoder/save_encoder/invert")
+    data, ckpt, clf = tiny
+    model = Model.load(ckpt)
+    path = tmp_path / "enc.safetensors"
+    enc.save_encoder(path, enc.build_encoder(model), model)   # untrained: returns w̄ + small offsets
+    base = ("eval-clusters", "--ckpt", ckpt, "--classifier", clf, "--data", data, "--n", 24, "--k", 2)
+    rc, out, err = _run(capsys, *base, "--encoder", path, "--json")
+    assert rc == 0, err
+    r = json.loads(out)["encoded_test"]
+    assert r["n"] == len(load_dataset(data).test) and {"predicted", "true"} <= set(r)
+    rc, _, err = _run(capsys, *base, "--encoder", tmp_path / "missing.safetensors")
+    assert rc == 2 and "missing.safetensors" in err
+
+
+def test_train_classifier_cli(tiny, capsys, tmp_path):
+    data, _, _ = tiny
+    out = tmp_path / "c.safetensors"
+    rc, text, err = _run(capsys, "train-classifier", "--data", data, "--out", out, "--epochs", 1, "--width", 8,
+                         "--batch", 16, "--min-clips", 2)
+    assert rc == 0, err
+    assert "test accuracy" in text and out.is_file()
+    from modi.evaluation.classifier import load_classifier
+    assert load_classifier(out).meta["data"] == str(data)
