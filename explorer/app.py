@@ -95,6 +95,7 @@ class App:
         self.last_labels = []
         self.ctl.load_checkpoint(ckpt)
         self.layout = None
+        glfw.set_drop_callback(self.window, self._on_drop)
 
     # ------------------------------------------------------------------ layout
     def _apply_scale(self) -> float:
@@ -176,9 +177,21 @@ class App:
             glfw.set_window_should_close(self.window, True)
         return ft
 
+    def _on_drop(self, window, paths) -> None:
+        """glfw drop callback (inside poll_events): import the first dropped .bvh."""
+        paths = [str(p) for p in paths]
+        bvh = [p for p in paths if p.lower().endswith(".bvh")]
+        if not bvh:
+            self.ctl.error(f"drop a .bvh file to import it (got {Path(paths[0]).name if paths else 'nothing'})")
+            return
+        self.ui.paths["import"] = bvh[0]
+        self.ui.header_open["Imported BVH"] = True
+        self.ctl.import_bvh(bvh[0])
+
     def _panels(self, lay: dict) -> None:
         imgui = self.imgui
-        from .widgets import crowd, files, help, interpolation, map_panel, playback, status, style, truncation
+        from .widgets import (crowd, edit, files, help, imported, interpolation, map_panel, playback, status, style,
+                              truncation)
 
         fixed = imgui.WindowFlags_.no_move | imgui.WindowFlags_.no_resize | imgui.WindowFlags_.no_collapse
         h = lay["h"]
@@ -186,9 +199,13 @@ class App:
         imgui.set_next_window_size(imgui.ImVec2(lay["ctl_w"], h), imgui.Cond_.always)
         imgui.begin("Controls", None, fixed)
         for title, widget, open_ in (("Truncation", truncation, True), ("Interpolation & mixing", interpolation, True),
+                                     ("Imported BVH", imported, False), ("Edit (directions)", edit, False),
                                      ("Crowd", crowd, False), ("Look & camera", style, False),
                                      ("Files & export", files, False)):
             flags = imgui.TreeNodeFlags_.default_open if open_ else 0
+            want = self.ui.header_open.pop(title, None)
+            if want is not None:
+                imgui.set_next_item_open(bool(want), imgui.Cond_.always)
             if imgui.collapsing_header(title, flags):
                 imgui.push_id(title)
                 widget.draw(self.ui)

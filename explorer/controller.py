@@ -3,7 +3,7 @@
 Widgets, keyboard shortcuts, test scripts and the headless CLI all call these methods; ``update(dt)``
 (once per UI frame) collects worker results, advances playback and submits a new motion request
 whenever the motion-relevant part of the state changed.  Pure logic: no GL, no window.
-Camera and file intents live in ``intents.py`` (mixed in).
+Camera, file, BVH-import and edit intents live in ``intents.py`` (mixed in).
 """
 
 from __future__ import annotations
@@ -16,13 +16,13 @@ import numpy as np
 from modi.errors import ModiError
 
 from . import mapgeo
-from .intents import CameraIntents, FileIntents
+from .intents import CameraIntents, EditIntents, FileIntents, ImportIntents
 from .latents import MotionResult, motion_spec
 from .scene_build import FPS, Skeleton
 from .state import ExplorerState, Latent, StateError, encode_w, validate
 
 
-class Controller(CameraIntents, FileIntents):
+class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
     def __init__(self, state: ExplorerState | None = None, worker=None, want_map: bool = True):
         self.state = state or ExplorerState()
         self.worker = worker
@@ -45,6 +45,8 @@ class Controller(CameraIntents, FileIntents):
         self._phase = 0.0
         self._geo = mapgeo.Projector()
         self._video = None
+        self._init_import()
+        self._init_edit()
 
     # ------------------------------------------------------------------ messages
     def error(self, msg: str) -> None:
@@ -75,7 +77,9 @@ class Controller(CameraIntents, FileIntents):
                 self._on_result(r)
         self._advance(dt)
         self._poll_video()
+        self._request_clip_info()
         self.request_motion()
+        self.request_curve()
 
     def _on_result(self, r) -> None:
         if r.kind == "load":
@@ -92,6 +96,9 @@ class Controller(CameraIntents, FileIntents):
             self.motion, self.map, self.map_stage, self._spec = None, None, "", None
             self._geo.clear()
             self.note(f"loaded {Path(info.path).name} ({info.hash}, iteration {info.iteration})")
+            self._set_directions(info.directions, info.directions_note)
+            if self.state.imported is not None:  # its W+ belongs to the checkpoint it was encoded with
+                self._clip_info_needed = "encode" if old and old != info.hash else "info"
             self.request_map(force=True)
             return
         if self.model_info is not None and r.tag and r.tag != self.model_info.hash:
@@ -119,6 +126,12 @@ class Controller(CameraIntents, FileIntents):
                 self.note(f"map: {self.map.method} of {len(self.map.w)} latents {src} in {r.seconds:.1f} s")
         elif r.kind == "export":
             self.error(r.error) if r.error else self.note(f"exported {r.value}")
+        elif r.kind == "import":
+            self._on_import(r)
+        elif r.kind == "curve":
+            self._on_curve(r)
+        elif r.kind == "directions":
+            self._on_directions(r)
 
     def request_motion(self, force: bool = False) -> None:
         if self.worker is None or self.model_info is None:

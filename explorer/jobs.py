@@ -1,7 +1,11 @@
-"""The worker's jobs: load a checkpoint, synthesise motions, build the latent map, export BVH.
+"""The worker's jobs: load a checkpoint (and the directions beside it), synthesise motions, build
+the latent map, export BVH, import a BVH (encode it into W+), response curves of edit directions,
+fit directions for a checkpoint that has none.
 
 ``Session`` owns the Model (only worker threads touch it) and the embedding server process.
-``make_worker(session)`` wires the jobs into a ``Worker``.
+``make_worker(session)`` wires the jobs into a ``Worker``: lanes ``fast`` (load, motion, export),
+``slow`` (map), ``import``, ``edit`` (curves) and ``directions``, so a slow inversion or direction
+fit never holds up a motion.
 
 Map pipeline (``map`` job): disk cache hit -> done (≤ 1 s).  Otherwise sample N latents (seeds
 0..N−1, W = map(z(seed)), untruncated), post a PCA view at once (numpy, no sklearn import), post
@@ -44,6 +48,8 @@ class ModelInfo:
     latent_dim: int
     iteration: int | None
     rest: np.ndarray  # (J, 3) metres: the skeleton's rest pose (zero rotations)
+    directions: object = None  # explorer.edits.DirectionSet beside the checkpoint, or None
+    directions_note: str = ""  # why there are none
 
 
 def rest_pose(model) -> np.ndarray:
@@ -180,10 +186,15 @@ class Session:
     """Model + last motion + embedding server, shared by the worker's jobs."""
 
     def __init__(self, model=None, embed_server: bool = True):
+        from .imports import ClipCache, EncoderCache
+
         self.model = model
         self.last_motion: MotionResult | None = None
         self.embedder = EmbedServer() if embed_server else None
         self._lock = threading.Lock()
+        self.directions = None  # explorer.edits.DirectionSet of the loaded model
+        self.clips = ClipCache()
+        self.encoders = EncoderCache()
 
     def require_model(self):
         if self.model is None:
@@ -196,19 +207,81 @@ class Session:
 
         ctx.progress(0.1, f"loading {Path(path).name}")
         model = Model.load(path)
-        self.model, self.last_motion = model, None
+        from .edits import find_directions
+
+        dset, why = find_directions(model)
+        self.model, self.last_motion, self.directions = model, None, dset
         ctx.tag = model.hash
         sk = model.skeleton
         return ModelInfo(str(path), model.hash, list(sk.names), np.asarray(sk.parents), tuple(sk.feet),
-                         model.n_latent, model.latent_dim, model.meta.get("iteration"), rest_pose(model))
+                         model.n_latent, model.latent_dim, model.meta.get("iteration"), rest_pose(model),
+                         dset, why)
+
+    def _score_attrs(self) -> list:
+        d = self.directions
+        return sorted(set(d.attrs.values())) if d is not None else []
 
     def motion(self, spec: dict, ctx) -> MotionResult:
         model = self.require_model()
         ctx.tag = model.hash
-        res = compute_motion(model, spec, progress=ctx.progress)
+        res = compute_motion(model, spec, progress=ctx.progress, directions=self.directions,
+                             original=lambda path, start: self.clips.original(model, path, start),
+                             score_attrs=self._score_attrs())
         res.version = ctx.version
         self.last_motion = res
         return res
+
+    def import_clip(self, payload: dict, ctx):
+        """Read a BVH, cut the window, encode it (payload: path, start, method, encoder, steps,
+        encode=False to only read the clip's length)."""
+        from .imports import ImportResult, encode_window
+
+        model = self.require_model()
+        ctx.tag = model.hash
+        t0 = time.perf_counter()
+        ctx.progress(0.02, f"reading {Path(payload['path']).name}")
+        raw, info, start = self.clips.window(model, payload["path"], int(payload.get("start", 0)))
+        if not payload.get("encode", True):
+            return ImportResult(info, start, None, seconds=time.perf_counter() - t0)
+        ctx.progress(0.1, "encoding into W+")
+        w, method, file, note = encode_window(
+            model, raw, payload.get("method", "auto"), self.encoders, payload.get("encoder") or None,
+            int(payload.get("steps", 200)), progress=lambda f, m: ctx.progress(0.1 + 0.9 * f, m),
+            cancelled=ctx.cancelled)
+        if w is None:
+            return cancelled_marker()
+        self.clips.original(model, payload["path"], start)  # warm: the motion job shows it next
+        return ImportResult(info, start, w, method, file, note, time.perf_counter() - t0)
+
+    def curve(self, payload: dict, ctx) -> dict:
+        """Response curve of one direction around the shown motion (see explorer.edits)."""
+        from .edits import response_curve, slot_range
+        from .latents import plan
+
+        model = self.require_model()
+        ctx.tag = model.hash
+        dset = self.directions
+        if dset is None:
+            raise ModiError("no directions are loaded")
+        name = payload["name"]
+        spec = payload["spec"]
+        w_plus, *_ = plan(model, spec, dset)  # the shown main W+, this direction's own step removed
+        lo, hi = slot_range(spec["edit"].get("slots"), model.n_latent)
+        out = response_curve(model, dset, name, w_plus[0], lo, hi, float(payload.get("radius") or dset.radius[name]),
+                             int(payload.get("steps", 9)), bool(spec.get("clean_feet")), ctx.progress)
+        out["key"] = payload.get("key")
+        return out
+
+    def fit_directions(self, payload: dict, ctx):
+        from .edits import compute_directions
+
+        model = self.require_model()
+        ctx.tag = model.hash
+        dset = compute_directions(model, int(payload.get("n", 2000)), progress=ctx.progress, cancelled=ctx.cancelled)
+        if dset is None:
+            return cancelled_marker()
+        self.directions = dset
+        return dset
 
     def build_map(self, params: dict, ctx):
         model = self.require_model()
@@ -278,10 +351,14 @@ class Session:
 
 
 def make_worker(session: Session, rest: dict | None = None) -> Worker:
-    """The explorer's worker; rest e.g. {"motion": 0.6} paces back-to-back motions (see Worker)."""
+    """The explorer's worker; rest e.g. {"motion": 0.6} paces back-to-back motions (see Worker);
+    response curves are always paced (1.0) so a slider drag never hands the CPU to them."""
     return Worker({
         "load": ("fast", lambda p, ctx: session.load(p, ctx)),
         "motion": ("fast", lambda p, ctx: session.motion(p, ctx)),
         "export": ("fast", lambda p, ctx: session.export_bvh(p, ctx)),
         "map": ("slow", lambda p, ctx: session.build_map(p, ctx)),
-    }, rest=rest)
+        "import": ("import", lambda p, ctx: session.import_clip(p, ctx)),
+        "curve": ("edit", lambda p, ctx: session.curve(p, ctx)),
+        "directions": ("directions", lambda p, ctx: session.fit_directions(p, ctx)),
+    }, rest={"curve": 1.0, **(rest or {})})

@@ -2,7 +2,8 @@
 
 Conventions (all float32 numpy):
 - a ``Latent`` resolves to its stored W when it has one (exact, e.g. a map sample), else to
-  ``map(z(seed))``;
+  ``map(z(seed))``; a stored W of L·D values is a whole W+ (an imported BVH's encoding) and is
+  used slot by slot wherever a W would be broadcast;
 - truncation: ``w' = w̄ + ψ (w − w̄)``; ψ = 1 returns w untouched and ψ = 0 returns w̄ exactly;
 - interpolation: ``(1 − t) a + t b`` in W (t = 0 / 1 give A / B bit-exactly), or slerp in Z
   followed by the mapping network when both endpoints have seeds (t = 0 / 1 still return A / B);
@@ -10,7 +11,11 @@ Conventions (all float32 numpy):
 - crowd (paper §4.1, "latents near w"): agent i gets ``w + σ (map(z_i) − w̄)`` with z_i drawn from
   the crowd seed; agent 0 is the shown W itself.  ψ is applied after the jitter, so ψ = 0 collapses
   the whole crowd onto w̄.  Agents stand on a grid / circle / Poisson-disc layout (metres, XZ) and
-  may start at random frame offsets.
+  may start at random frame offsets;
+- edits (``explorer.edits``): after truncation, W+ slots [lo, hi] of every shown character (not
+  the A/B ghosts) move by Σ step · n̂ (steps of 0 leave W+ bit-identical);
+- an imported BVH's original window is appended as one more character (role ``original``: beside
+  the others; ``ghost original``: overlaid on the main character as a ghost).
 """
 
 from __future__ import annotations
@@ -22,9 +27,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from modi.errors import ModiError
+
 from .state import ExplorerState, Latent, decode_w
 
-GHOST_ROLES = ("ghost A", "ghost B")
+GHOST_ROLES = ("ghost A", "ghost B", "ghost original")
+ORIGINAL_ROLES = ("original", "ghost original")
 
 
 @dataclass
@@ -45,6 +53,7 @@ class MotionResult:
     seconds: float = 0.0
     notes: list = field(default_factory=list)
     version: int = 0
+    scores: dict = field(default_factory=dict)  # attribute -> live score of the main character
 
     @property
     def n_frames(self) -> int:
@@ -65,6 +74,12 @@ def motion_spec(state: ExplorerState) -> dict:
             lat.pop("cluster", None)
     spec["clean_feet"] = state.style.clean_feet
     spec["ghosts"] = state.style.show_ghosts
+    steps = {k: float(v) for k, v in sorted(state.edit.steps.items()) if float(v) != 0.0}
+    slots = None if state.edit.slots is None or not steps else list(state.edit.slots)
+    spec["edit"] = {"steps": steps, "slots": slots}
+    im = state.imported
+    spec["original"] = None if im is None or im.view_mode == "hidden" else {
+        "path": im.path, "start": int(im.window_start), "mode": im.view_mode}
     return spec
 
 
@@ -74,13 +89,16 @@ def w_avg(model) -> np.ndarray:
 
 
 def latent_w(model, lat: dict | Latent) -> np.ndarray:
-    """(D,) float32 W of a latent (stored W, else map(z(seed)))."""
+    """(D,) float32 W of a latent (stored W, else map(z(seed))), or (L, D) for a stored W+."""
     d = lat if isinstance(lat, dict) else vars(lat)
     if d.get("w") is not None:
         w = decode_w(d["w"], "latent.w")
+        if w.shape[0] == model.n_latent * model.latent_dim and w.shape[0] != model.latent_dim:
+            return w.reshape(model.n_latent, model.latent_dim)
         if w.shape[0] != model.latent_dim:
             from .state import StateError
-            raise StateError(f"latent.w has {w.shape[0]} values but this checkpoint's W has {model.latent_dim}")
+            raise StateError(f"latent.w has {w.shape[0]} values but this checkpoint's W has {model.latent_dim} "
+                             f"(W+: {model.n_latent * model.latent_dim})")
         return w
     return model.map(model.z([int(d["seed"])])).cpu().numpy().astype(np.float32)[0]
 
@@ -132,8 +150,11 @@ def interpolate(model, a: dict, b: dict, t: float, method: str, notes: list | No
 
 
 def broadcast(model, w: np.ndarray) -> np.ndarray:
-    """(D,) -> (L, D)."""
-    return np.repeat(np.asarray(w, np.float32)[None], model.n_latent, 0)
+    """(D,) -> (L, D); a W+ (L, D) is returned as a copy."""
+    w = np.asarray(w, np.float32)
+    if w.ndim == 2:
+        return w.copy()
+    return np.repeat(w[None], model.n_latent, 0)
 
 
 def jitter_directions(model, n: int, seed: int) -> np.ndarray:
@@ -200,10 +221,24 @@ def frame_offsets(n: int, seed: int, on: bool, n_frames: int = 64) -> np.ndarray
 
 
 # ------------------------------------------------------------------------------- the plan
-def plan(model, spec: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list, list]:
-    """spec (motion_spec) -> (w_plus (B, L, D) truncated, main W+ (L, D), positions (B, 2),
-    offsets (B,), roles, notes)."""
+def plan(model, spec: dict, directions=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list, list]:
+    """spec (motion_spec) -> (w_plus (B, L, D) truncated and edited, main W+ (L, D) (before
+    truncation and edits), positions (B, 2), offsets (B,), roles, notes).  directions: an
+    ``explorer.edits.DirectionSet`` for spec['edit']."""
     notes: list = []
+    w_plus, main, positions, offsets, roles, notes = _plan(model, spec, notes)
+    ed = spec.get("edit") or {}
+    if ed.get("steps"):
+        from .edits import apply_edit, edit_offset, slot_range
+
+        off = edit_offset(directions, ed["steps"], model.latent_dim, notes)
+        lo, hi = slot_range(ed.get("slots"), model.n_latent)
+        body = [i for i, r in enumerate(roles) if r not in GHOST_ROLES]
+        w_plus = apply_edit(w_plus, off, lo, hi, body)
+    return w_plus, main, positions, offsets, roles, notes
+
+
+def _plan(model, spec: dict, notes: list):
     avg = w_avg(model)
     view, psi, it, cr = spec["view"], float(spec["psi"]), spec["interp"], spec["crowd"]
     have_ab = it["a"] is not None and it["b"] is not None
@@ -216,7 +251,7 @@ def plan(model, spec: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
         wa, wb = latent_w(model, it["a"]), latent_w(model, it["b"])
         k = int(np.clip(it["crossover"], 0, model.n_latent))
         main = broadcast(model, wb)
-        main[:k] = wa
+        main[:k] = broadcast(model, wa)[:k]
     else:
         main = broadcast(model, latent_w(model, spec["latent"]))
 
@@ -240,7 +275,7 @@ def plan(model, spec: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndar
         gap = max(float(cr["spacing"]), 1.0)
         positions = np.array([[0, 0], [-gap, 0], [gap, 0]], np.float32)
         offsets = np.zeros(3, np.int64)
-        roles += list(GHOST_ROLES)
+        roles += ["ghost A", "ghost B"]
     return w_plus.astype(np.float32), main, positions, offsets, roles, notes
 
 
@@ -252,10 +287,15 @@ def clean_feet_available() -> bool:
     return hasattr(footik, "clean_feet") and hasattr(footik, "clean_batch")
 
 
-def compute_motion(model, spec: dict, batch_size: int = 32, progress=None) -> MotionResult:
-    """Synthesise everything spec asks for; progress(fraction, message) between chunks."""
+def compute_motion(model, spec: dict, batch_size: int = 32, progress=None, directions=None,
+                   original=None, score_attrs=()) -> MotionResult:
+    """Synthesise everything spec asks for; progress(fraction, message) between chunks.
+
+    directions: the DirectionSet for spec['edit']; original(path, start) -> (joints (T, J, 3)
+    metres, contacts (T, 2)) of an imported clip's window for spec['original']; score_attrs: the
+    attributes scored live on the main character (MotionResult.scores)."""
     t0 = time.perf_counter()
-    w_plus, main, positions, offsets, roles, notes = plan(model, spec)
+    w_plus, main, positions, offsets, roles, notes = plan(model, spec, directions)
     batches = []
     for i in range(0, len(w_plus), batch_size):
         if progress is not None:  # also where a closing worker stops the job
@@ -273,7 +313,52 @@ def compute_motion(model, spec: dict, batch_size: int = 32, progress=None) -> Mo
             batch = clean_batch(model, batch)
         else:
             notes.append("foot clean-up is not available in this build")
-    return MotionResult(spec=spec, joints=np.asarray(batch.joints, np.float32),
-                        contacts=np.asarray(batch.contacts, np.float32), positions=positions,
-                        offsets=offsets, roles=roles, w_plus=w_plus, main_w=main, batch=batch,
-                        seconds=time.perf_counter() - t0, notes=notes)
+    joints = np.asarray(batch.joints, np.float32)
+    contacts = np.asarray(batch.contacts, np.float32)
+    scores = {}
+    if score_attrs:
+        from .edits import live_scores, roles_for
+
+        jr = roles_for(model.skeleton.names)
+        if jr is not None:
+            scores = live_scores(score_attrs, joints[0], contacts[0], jr)
+    res = MotionResult(spec=spec, joints=joints, contacts=contacts, positions=positions,
+                       offsets=offsets, roles=roles, w_plus=w_plus, main_w=main, batch=batch,
+                       seconds=time.perf_counter() - t0, notes=notes, scores=scores)
+    orig = spec.get("original")
+    if orig and original is not None:
+        try:
+            oj, oc = original(orig["path"], int(orig["start"]))
+        except ModiError as exc:
+            notes.append(f"original not shown: {exc}")
+        else:
+            add_original(res, oj, oc, orig["mode"])
+    res.seconds = time.perf_counter() - t0
+    return res
+
+
+def add_original(res: MotionResult, joints: np.ndarray, contacts: np.ndarray, mode: str) -> None:
+    """Append an imported clip's window as one more character: beside everything else
+    (side_by_side) or as a ghost on the main character (overlay).  Frames are matched to the
+    generated clip's length (held / cut)."""
+    t = res.n_frames
+    j = np.asarray(joints, np.float32)
+    c = np.asarray(contacts, np.float32)
+    if len(j) < t:
+        j = np.concatenate([j, np.repeat(j[-1:], t - len(j), 0)])
+        c = np.concatenate([c, np.repeat(c[-1:], t - len(c), 0)])
+    j, c = j[:t], c[:t]
+    if mode == "overlay":
+        pos = res.positions[0]
+        role = "ghost original"
+    else:
+        body = [i for i, r in enumerate(res.roles) if r not in GHOST_ROLES]
+        xs = res.positions[:, 0]
+        gap = 1.2
+        pos = np.array([float(xs.min()) - gap, float(res.positions[body, 1].mean() if body else 0.0)], np.float32)
+        role = "original"
+    res.joints = np.concatenate([res.joints, j[None]])
+    res.contacts = np.concatenate([res.contacts, c[None]])
+    res.positions = np.concatenate([res.positions, np.asarray(pos, np.float32)[None]]).astype(np.float32)
+    res.offsets = np.concatenate([res.offsets, [0]]).astype(np.int64)
+    res.roles = list(res.roles) + [role]

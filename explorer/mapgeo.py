@@ -1,7 +1,10 @@
 """Where latents sit on the 2-D map: markers for the current W, A, B and the A→B path.
 
 A W that is not a map sample is placed at the inverse-distance-weighted mean of the map positions
-of its k nearest samples in W space (t-SNE has no transform, and this works for every method).
+of its k nearest samples in W space (t-SNE has no transform, UMAP's costs seconds and would move
+with every new point, and this works for every method).  A W+ (e.g. an imported BVH's encoding)
+is placed by the mean of its slots: the map shows single W's, and the mean is the W+ closest to
+them in the least-squares sense.
 """
 
 from __future__ import annotations
@@ -45,7 +48,11 @@ class Projector:
         if lat is None:
             return None
         if lat.w is not None:
-            return decode_w(lat.w)
+            w = decode_w(lat.w)
+            d = self.map.w.shape[1] if self.map is not None else len(w)
+            if len(w) > d and len(w) % d == 0:  # a W+: its mean W
+                w = w.reshape(-1, d).mean(0)
+            return w
         m = self.map
         if m is not None and lat.seed is not None and lat.seed < len(m.seeds) and m.seeds[lat.seed] == lat.seed:
             return m.w[lat.seed]

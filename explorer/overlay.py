@@ -42,6 +42,14 @@ def draw_view_text(app, dl, rect) -> None:
                 "psi_strip": "ψ strip"}[st.view]
         crowd = f" · crowd {st.crowd.n}" if st.crowd.n > 1 and st.view != "psi_strip" else ""
         text = f"{what} · ψ={st.psi:.2f}{crowd}" + (" · follow" if st.style.follow else "")
+        n_edit = sum(1 for v in st.edit.steps.values() if v)
+        if n_edit:
+            text += f" · {n_edit} edit{'s' if n_edit > 1 else ''}"
+        im = st.imported
+        if im is not None and im.view_mode != "hidden":
+            text += " · original " + ("beside" if im.view_mode == "side_by_side" else "as ghost")
+        if ctl.import_pending:
+            text += " · importing..."
         if ctl.motion is None:
             text += " · generating..."
     size = imgui.calc_text_size(text)

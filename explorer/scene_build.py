@@ -11,13 +11,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .latents import GHOST_ROLES, MotionResult
+from .latents import GHOST_ROLES, ORIGINAL_ROLES, MotionResult
 from .render.camera import OrbitCamera
 from .render.scene import PALETTE, SceneFrame
 from .state import ExplorerState
 
 TRAIL_FRAMES = 24
 FPS = 30.0
+# an imported clip's original beside the others: light ivory, like the ghost it is when overlaid and
+# unlike every crowd palette colour
+ORIGINAL_COLOR = np.array([0.93, 0.90, 0.82], np.float32)
 
 
 def cluster_colors(k: int) -> np.ndarray:
@@ -65,7 +68,8 @@ def auto_camera(motion: MotionResult, aspect: float) -> OrbitCamera:
     cam = OrbitCamera()
     pts = placed_joints(motion)
     main = [i for i, r in enumerate(motion.roles) if r not in GHOST_ROLES]
-    if len(main) > 1 and not motion.roles[0].startswith("psi="):
+    crowd = [i for i in main if motion.roles[i] != "original"]
+    if len(crowd) > 1 and not motion.roles[0].startswith("psi="):
         cam.pitch_deg = 32.0  # a crowd reads better from a little higher
     cam.frame(pts[main].reshape(-1, 3) if len(main) > 1 else pts.reshape(-1, 3), aspect=aspect, margin=1.05)
     return cam
@@ -109,9 +113,27 @@ def build_scene(state: ExplorerState, motion: MotionResult, skeleton: Skeleton,
             colors[0] = cluster_colors(max(state.map.k, c + 1))[c]
         else:
             colors[0] = PALETTE[0]
+
+    def above(i):
+        return pose[i].max(0) * [0, 1, 0] + pose[i, 0] * [1, 0, 1] + [0, 0.25, 0]
+
     for i, r in enumerate(roles):
-        if r in GHOST_ROLES:
-            labels.append((pose[i].max(0) * [0, 1, 0] + pose[i, 0] * [1, 0, 1] + [0, 0.25, 0], r[-1]))
+        if r in ("ghost A", "ghost B"):
+            labels.append((above(i), r[-1]))
+    if any(r in ORIGINAL_ROLES for r in roles):
+        im = state.imported
+        recon = im is not None and state.latent.w is not None and state.latent.w == im.w and state.view == "single"
+        what = "reconstruction" if recon else "current"
+        if state.edit.steps and recon:
+            what = "edited reconstruction"
+        for i, r in enumerate(roles):
+            if r == "original":
+                colors[i] = ORIGINAL_COLOR
+                labels.append((above(i), "original"))
+        if roles[0] == "main":
+            text = what if "original" in roles else f"{what} · ghost: original"
+            labels.append((above(0), text))
+    n_crowd = sum(1 for r in roles if r not in GHOST_ROLES and r != "original")
     main = np.flatnonzero(body)
     contacts = None
     if state.style.show_contacts:
@@ -129,7 +151,7 @@ def build_scene(state: ExplorerState, motion: MotionResult, skeleton: Skeleton,
     frame = SceneFrame(
         joints=pose[main], parents=np.asarray(skeleton.parents), style=state.style.shape,
         colors=colors[main], contacts=contacts, foot_joints=np.asarray(skeleton.feet, np.int64),
-        trail=trail, ghost=ghost, selected=0 if len(main) > 1 and not roles[0].startswith("psi=") else None,
+        trail=trail, ghost=ghost, selected=0 if n_crowd > 1 and not roles[0].startswith("psi=") else None,
         joint_names=tuple(skeleton.names), rest=skeleton.rest,
     )
     return frame, camera_for(state, motion, aspect), labels

@@ -2,7 +2,10 @@
 
 The state is pure data (no model, no GL): widgets read it, the controller alone changes it, the
 worker and the scene builder consume it.  Latents are stored self-contained: an integer seed and/or
-a W vector (base64 of little-endian float32), so a saved file reproduces the same motion.
+a W vector (base64 of little-endian float32; D values = one W, L·D values = a W+, slot-major, e.g.
+an imported BVH's encoding), so a saved file reproduces the same motion.  An imported BVH is kept as
+its path + window start + view mode (the original is re-read from the file to be shown beside the
+reconstruction); edits are direction name -> step along the unit normal, on a W+ slot range.
 
     s = ExplorerState()
     s.psi = 0.5
@@ -24,13 +27,15 @@ import numpy as np
 
 from modi.errors import ModiError
 
-STATE_VERSION = 1
+STATE_VERSION = 2  # 2: imported BVH, edit; version-1 files load with neither
 VIEWS = ("single", "interp", "mix", "psi_strip")
 LAYOUTS = ("grid", "circle", "random")
 SHAPES = ("stick", "skinned")
 METHODS = ("umap", "tsne", "pca")
 CLICK_ACTIONS = ("current", "A", "B")
 INTERP_METHODS = ("lerp", "slerp")
+IMPORT_VIEWS = ("side_by_side", "overlay", "hidden")  # how the imported original is shown
+MAX_EDIT_STEP = 1000.0
 
 
 class StateError(ModiError):
@@ -126,6 +131,29 @@ class MapParams:
 
 
 @dataclass
+class Imported:
+    """A BVH brought in by the user: 64 frames (30 fps) from window_start, encoded to W+ (``w``,
+    base64 L·D floats, the same value as the current latent had when it was imported)."""
+
+    path: str = ""  # absolute path of the BVH
+    window_start: int = 0  # first frame (at 30 fps) of the 64-frame window
+    view_mode: str = "side_by_side"  # the original beside the reconstruction, overlaid as a ghost, or hidden
+    w: str | None = None  # the window's W+
+    method: str = ""  # 'encoder' | 'optimisation'
+    label: str = ""
+
+
+@dataclass
+class Edit:
+    """Semantic edits: W+ slots [slots[0], slots[1]] (inclusive; None = all) of every shown
+    character move by sum(step · n) after truncation (n: the direction's unit normal in W)."""
+
+    steps: dict = field(default_factory=dict)  # direction name -> step (W units)
+    slots: list | None = None
+    selected: str | None = None  # the direction whose response curve is shown
+
+
+@dataclass
 class ExplorerState:
     version: int = STATE_VERSION
     checkpoint: str = ""
@@ -140,6 +168,8 @@ class ExplorerState:
     playback: Playback = field(default_factory=Playback)
     style: Style = field(default_factory=Style)
     map: MapParams = field(default_factory=MapParams)
+    imported: Imported | None = None
+    edit: Edit = field(default_factory=Edit)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -156,6 +186,7 @@ class ExplorerState:
         if v > STATE_VERSION:
             raise StateError(f"version {v} was written by a newer explorer (this one reads {STATE_VERSION})")
         s = _build(cls, d, "state")
+        s.version = STATE_VERSION  # older versions lack only fields that have defaults
         validate(s)
         return s
 
@@ -164,7 +195,8 @@ class ExplorerState:
 
 
 _NESTED = {"latent": Latent, "a": Latent, "b": Latent, "interp": Interp, "crowd": Crowd,
-           "playback": Playback, "style": Style, "map": MapParams}
+           "playback": Playback, "style": Style, "map": MapParams,
+           "imported": Imported, "edit": Edit}
 
 
 def _build(cls, d: dict, where: str):
@@ -284,6 +316,35 @@ def validate(s: ExplorerState) -> ExplorerState:
     _choice("map.click_action", m.click_action, CLICK_ACTIONS)
     _opt_int("map.cluster", m.cluster)
     _num("map.cluster_pos", m.cluster_pos, 0, 2**31 - 1, integer=True)
+    im = s.imported
+    if im is not None:
+        if not isinstance(im.path, str) or not im.path:
+            raise StateError("imported.path: expected a file name")
+        _num("imported.window_start", im.window_start, 0, 10**7, integer=True)
+        _choice("imported.view_mode", im.view_mode, IMPORT_VIEWS)
+        if im.w is not None:
+            if not isinstance(im.w, str):
+                raise StateError("imported.w: expected a base64 string")
+            decode_w(im.w, "imported.w")
+        for name in ("method", "label"):
+            if not isinstance(getattr(im, name), str):
+                raise StateError(f"imported.{name}: expected a string")
+    e = s.edit
+    if not isinstance(e.steps, dict):
+        raise StateError("edit.steps: expected an object {direction: step}")
+    for k, v in e.steps.items():
+        if not isinstance(k, str) or not k:
+            raise StateError(f"edit.steps: direction names must be strings, got {k!r}")
+        _num(f"edit.steps.{k}", v, -MAX_EDIT_STEP, MAX_EDIT_STEP)
+    if e.slots is not None:
+        if not isinstance(e.slots, (list, tuple)) or len(e.slots) != 2:
+            raise StateError(f"edit.slots: expected [from, to] or null, got {e.slots!r}")
+        _num("edit.slots[0]", e.slots[0], 0, 64, integer=True)
+        _num("edit.slots[1]", e.slots[1], 0, 64, integer=True)
+        if e.slots[0] > e.slots[1]:
+            raise StateError(f"edit.slots: from {e.slots[0]} is after to {e.slots[1]}")
+    if e.selected is not None and not isinstance(e.selected, str):
+        raise StateError("edit.selected: expected a direction name or null")
     return s
 
 

@@ -13,6 +13,10 @@ in the next, up in the one after), exactly like a user.  A script is a JSON list
     {"save_state": "s.json"}
     {"ctl": "set_crowd", "kwargs": {"n": 16}}                   call a controller intent
     {"help": true}                                            show / hide the help overlay
+    {"drop": ["walk.bvh"]}                                    files dropped onto the window
+    {"mouse": [x, y]}                                         move the mouse (e.g. off a tooltip)
+    {"open": "Edit (directions)", "close": ["Truncation"]}    open / close control panels
+    {"wait": "import" | "idle", "timeout": 60}                 until the import / every job is done
 
 The report (JSON) has timings, the final selection/state and per-step measurements.
 """
@@ -54,7 +58,9 @@ class Runner:
         self.app.frame()  # let the controller submit what the last step changed
         cond = {"motion": lambda: ctl.motion is not None and not ctl.motion_pending,
                 "map": lambda: ctl.map is not None,
-                "map_final": lambda: ctl.map_stage == "final"}[what]
+                "map_final": lambda: ctl.map_stage == "final",
+                "import": lambda: not ctl.import_pending and not ctl.motion_pending,
+                "idle": lambda: not ctl.busy and not ctl.motion_pending}[what]
         while not cond():
             if time.perf_counter() - t0 > timeout:
                 raise TimeoutError(f"waited {timeout} s for {what}")
@@ -142,6 +148,18 @@ class Runner:
             self.app.frame()
         elif "ctl" in s:
             getattr(self.app.ctl, s["ctl"])(*s.get("args", []), **s.get("kwargs", {}))
+        elif "mouse" in s:
+            imgui.get_io().add_mouse_pos_event(float(s["mouse"][0]), float(s["mouse"][1]))
+            self.app.frame()
+        elif "drop" in s:
+            self.app._on_drop(self.app.window, list(s["drop"]))
+            self.app.frame()
+        elif "open" in s or "close" in s:
+            for title in ([s["open"]] if isinstance(s.get("open"), str) else s.get("open", [])):
+                self.app.ui.header_open[title] = True
+            for title in ([s["close"]] if isinstance(s.get("close"), str) else s.get("close", [])):
+                self.app.ui.header_open[title] = False
+            self.app.frame()
         elif "help" in s:
             self.app.ui.show_help = bool(s["help"])
         elif "save_state" in s:
@@ -159,6 +177,7 @@ class Runner:
         r["view"] = ctl.state.view
         r["map_stage"], r["map_method"] = ctl.map_stage, ctl.map.method if ctl.map is not None else None
         r["map_from_cache"] = ctl.map_from_cache
+        r["roles"] = list(ctl.motion.roles) if ctl.motion is not None else []
         r["errors"] += list(ctl.errors)
         r["messages"] = ctl.messages[-20:]
         r["window_size"] = list(self.app.glfw.get_window_size(self.app.window))

@@ -7,8 +7,8 @@ longer than 64 frames are cut into windows (stride 32) whose outputs are cross-f
 tent weights (quaternions: sign-aligned normalised lerp; root velocity / height / contacts:
 linear), so no 64-frame limit shows. Shorter clips are padded by holding the last pose.
 Masked tasks run window after window from the left, each window conditioned on what is known
-so far; the frames given by the user are copied exactly and the seam is blended by fading a
-rotation / velocity correction into the generated frames.
+so far; the frames given by the user are copied exactly and the generated frames are offset so
+that pose and velocity continue across each seam (a C1 correction decaying over 16 frames).
 
     clip = load_clip("walk.bvh", model)
     out = complete(model, encoder, clip, prefix=20)       # out.quats[:20] == clip.quats[:20]
@@ -24,7 +24,7 @@ from .encoder import invert, parse_mask
 from .motion import Clip, clip_to_bvh, clip_to_representation, representation_to_clip
 from .rotations import quat_conj, quat_continuity, quat_mul, quat_slerp
 
-WIN, STRIDE, SEAM = 64, 32, 12
+WIN, STRIDE, SEAM = 64, 32, 16
 
 
 # --- clips <-> representation ---------------------------------------------------------------------
@@ -130,27 +130,46 @@ def crossfade(a: np.ndarray, b: np.ndarray, wb: np.ndarray, n_joints: int) -> np
 
 
 # --- seam corrections for masked tasks ------------------------------------------------------------
-def _fade(n: int, length: int) -> np.ndarray:
-    """1 at the seam, cosine down to 0 after ``length`` frames: (n,)."""
-    k = np.arange(n)
-    return np.where(k < length, 0.5 * (1 + np.cos(np.pi * k / max(1, length))), 0.0)
+def _qlog(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) -> rotation vectors (..., 3) (shortest arc)."""
+    q = np.where(q[..., :1] < 0, -q, q)
+    v = q[..., 1:]
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * (2 * np.arctan2(n, q[..., :1]) / np.maximum(n, 1e-12))
 
 
-def _correct(gen: np.ndarray, ref_frame: np.ndarray, gen_ref_frame: np.ndarray, fade: np.ndarray, j: int):
-    """Fade the difference (known frame vs the generator's version of it) into generated frames.
+def _qexp(r: np.ndarray) -> np.ndarray:
+    a = np.linalg.norm(r, axis=-1, keepdims=True)
+    return np.concatenate([np.cos(a / 2), np.sin(a / 2) * r / np.maximum(a, 1e-12)], axis=-1)
 
-    gen (E, 4, n) raw; ref_frame / gen_ref_frame (E, 4); fade (n,). Rotations: left-multiplied
-    partial delta rotation; root velocity and height: additive."""
+
+def _two(x: np.ndarray, near: int, far: int) -> np.ndarray:
+    """Frames (far, near) of x (E, 4, T) as (E, 4, 2); far falls back to near outside the array."""
+    far = far if 0 <= far < x.shape[-1] else near
+    return x[..., [far, near]]
+
+
+def _correct(gen: np.ndarray, ref: np.ndarray, gen_ref: np.ndarray, j: int, blend: int = SEAM) -> np.ndarray:
+    """C1 seam: offset generated frames gen (E, 4, n) so they continue the known frames.
+
+    ref / gen_ref (E, 4, 2): the two known frames before the seam (far, near) and the generator's
+    version of them. The offset (value and velocity mismatch at the near frame) decays to zero
+    over ``blend`` frames with a cubic Hermite; rotations are offset in rotation-vector space
+    (left-multiplied), root velocity / height additively."""
+    n = gen.shape[-1]
+    b = max(1, min(blend, n))
+    sv = np.minimum((np.arange(n) + 1.0) / b, 1.0)
+    h0, h1 = 2 * sv ** 3 - 3 * sv ** 2 + 1, b * (sv ** 3 - 2 * sv ** 2 + sv)  # (n,)
+    qr, qg = np.moveaxis(ref[:j], -1, 0), np.moveaxis(gen_ref[:j], -1, 0)  # (2, J, 4)
+    x0 = _qlog(quat_mul(qr[1], quat_conj(qg[1])))
+    v0 = _qlog(quat_mul(qr[1], quat_conj(qr[0]))) - _qlog(quat_mul(qg[1], quat_conj(qg[0])))
+    off = _qexp(x0[None] * h0[:, None, None] + v0[None] * h1[:, None, None])  # (n, J, 4)
+    q = quat_mul(off, np.ascontiguousarray(np.moveaxis(gen[:j], -1, 0)))
+    q = quat_continuity(np.concatenate([qr[1:], q]), axis=0)[1:]  # no sign flips at the seam
     out = gen.copy()
-    q = np.ascontiguousarray(np.transpose(gen[:j], (2, 0, 1)))             # (n, J, 4)
-    delta = quat_mul(ref_frame[:j].copy(), quat_conj(gen_ref_frame[:j].copy()))  # (J, 4)
-    ident = np.zeros_like(delta)
-    ident[:, 0] = 1.0
-    part = quat_slerp(np.broadcast_to(ident, q.shape), np.broadcast_to(delta, q.shape),
-                      np.repeat(fade[:, None], j, axis=1))
-    q = quat_continuity(np.concatenate([ref_frame[None, :j], quat_mul(part, q)]), axis=0)[1:]  # no sign flips
-    out[:j] = np.transpose(q, (1, 2, 0))
-    out[j, :3] += (ref_frame[j, :3] - gen_ref_frame[j, :3])[:, None] * fade[None]
+    out[:j] = np.moveaxis(q, 0, -1)
+    r, g = ref[j, :3], gen_ref[j, :3]
+    out[j, :3] += (r[:, 1] - g[:, 1])[:, None] * h0 + ((r[:, 1] - r[:, 0]) - (g[:, 1] - g[:, 0]))[:, None] * h1
     return out
 
 
@@ -179,9 +198,12 @@ def _fill(model, encoder, rep: np.ndarray, start: int, end: int, context: int, t
             stop = s + WIN - context
         gen = _generate(model, encoder, rep[None, ..., s:s + WIN], mask[None])[0]
         k0, k1 = cur - s, stop - s
-        seg = _correct(gen[..., k0:k1], rep[..., cur - 1], gen[..., k0 - 1], _fade(k1 - k0, SEAM), j)
-        if tail is not None and final:
-            seg = _correct(seg[..., ::-1].copy(), rep[..., end], gen[..., k1], _fade(k1 - k0, SEAM), j)[..., ::-1]
+        both = tail is not None and final
+        blend = max(1, (k1 - k0) // 2) if both else SEAM
+        seg = _correct(gen[..., k0:k1], _two(rep, cur - 1, cur - 2), _two(gen, k0 - 1, k0 - 2), j, min(SEAM, blend))
+        if both:  # and into the known frames after the gap (time reversed)
+            seg = _correct(seg[..., ::-1].copy(), _two(rep, end, end + 1), _two(gen, k1, k1 + 1), j,
+                           min(SEAM, blend))[..., ::-1]
             if travel is not None:
                 seg[j, [0, 2]] = _fix_travel(seg[j, [0, 2]], travel - rep[j, [0, 2], start:cur].sum(-1))
         rep[..., cur:stop] = seg
@@ -216,8 +238,8 @@ def complete_windows(model, encoder, raw: np.ndarray, prefix: int) -> np.ndarray
     gen = _generate(model, encoder, raw, mask)
     out = raw.copy()
     for i in range(len(raw)):
-        out[i, ..., prefix:] = _correct(gen[i, ..., prefix:], raw[i, ..., prefix - 1], gen[i, ..., prefix - 1],
-                                        _fade(WIN - prefix, SEAM), j)
+        out[i, ..., prefix:] = _correct(gen[i, ..., prefix:], _two(raw[i], prefix - 1, prefix - 2),
+                                        _two(gen[i], prefix - 1, prefix - 2), j)
     return out
 
 

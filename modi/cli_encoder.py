@@ -2,12 +2,24 @@
 inbetween, fuse, denoise, edit-spatial). Registered into ``modi`` by ``register(sub)``."""
 from __future__ import annotations
 
+import functools
 import json
 import sys
 
-from .errors import CheckpointError
+from .errors import CheckpointError, ModiError
 
 TASK_MASK = {"complete": "prefix", "inbetween": "inbetween"}
+
+
+def _clean_errors(fn):
+    """Bad argument values (ValueError from the library) print as errors, not tracebacks."""
+    @functools.wraps(fn)
+    def run(args):
+        try:
+            return fn(args)
+        except ValueError as exc:
+            raise ModiError(str(exc)) from None
+    return run
 
 
 def _threads(args) -> None:
@@ -17,14 +29,19 @@ def _threads(args) -> None:
         torch.set_num_threads(args.threads)
 
 
-def _model(args):
+def _gen_path(args) -> str:
     from .assets import resolve_checkpoint
-    from .model import Model
 
     try:
-        return Model.load(resolve_checkpoint(args.gen))
+        return str(resolve_checkpoint(args.gen))
     except CheckpointError as exc:
         raise CheckpointError(str(exc).replace("--ckpt PATH", "--gen PATH")) from None
+
+
+def _model(args):
+    from .model import Model
+
+    return Model.load(_gen_path(args))
 
 
 def _load(args, task: str = "none"):
@@ -65,10 +82,10 @@ def _finish(args, model, out, inp=None, inp_path=None) -> int:
     return 0
 
 
+@_clean_errors
 def cmd_train_encoder(args) -> int:
     from .encoder import EncoderConfig
     from .train_encoder import EncoderTrainConfig, EncoderTrainer
-    from .assets import resolve_checkpoint
 
     _threads(args)
     ecfg = EncoderConfig(level=args.level, mask=args.mask)
@@ -76,8 +93,8 @@ def cmd_train_encoder(args) -> int:
                               seed=args.seed,
                               device=args.device, ckpt_every=args.ckpt_every, eval_every=args.eval_every,
                               sample_every=args.sample_every, log_every=args.log_every)
-    tr = EncoderTrainer(str(resolve_checkpoint(args.gen)), args.data, args.out, ecfg, tcfg, resume=args.resume,
-                        progress=not args.quiet)
+    tr = EncoderTrainer(_gen_path(args), args.data, args.out, ecfg, tcfg, resume=args.resume,
+                        progress=not args.quiet, init=args.init)
     n = sum(p.numel() for p in tr.enc.parameters()) / 1e6
     print(f"training the encoder on {tr.device}: {len(tr.train)} train windows, {n:.2f} M params, mask "
           f"{tr.ecfg.mask}, generator {tr.model.path} (hash {tr.model.hash}), from iteration {tr.iteration}")
@@ -87,6 +104,7 @@ def cmd_train_encoder(args) -> int:
     return 0
 
 
+@_clean_errors
 def cmd_eval_encoder(args) -> int:
     from .data import load_dataset
     from .inversion import eval_encoder
@@ -105,6 +123,7 @@ def cmd_eval_encoder(args) -> int:
     return 0
 
 
+@_clean_errors
 def cmd_app(args) -> int:
     from . import apps
 
@@ -158,6 +177,7 @@ def register(sub) -> None:
                    help="total wall-time budget across resumes, default 30; the LR schedule follows it "
                         "(0: none, iterations only, exactly reproducible)")
     p.add_argument("--resume", action="store_true", help="continue exactly from RUN/checkpoint.safetensors")
+    p.add_argument("--init", default=None, help="start from this encoder (same generator), e.g. to fine-tune a mask")
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--lr", type=float, default=0.002)
     p.add_argument("--level", type=int, default=1, help="backbone level feeding the head (0 = coarsest)")

@@ -187,6 +187,9 @@ def prepare_input(model, raw: torch.Tensor) -> torch.Tensor:
     return model.normalizer.normalize(torch.as_tensor(raw).to(model.device))
 
 
+_DEFAULT: dict = {}
+
+
 @torch.no_grad()
 def invert(model, raw, encoder: Encoder | None = None, mask: torch.Tensor | None = None,
            batch: int = 64) -> torch.Tensor:
@@ -196,7 +199,11 @@ def invert(model, raw, encoder: Encoder | None = None, mask: torch.Tensor | None
     if encoder is None:
         from .assets import resolve_encoder
 
-        encoder = load_encoder(resolve_encoder(None), model)
+        path = resolve_encoder(None)
+        key = (str(path), id(model))
+        if key not in _DEFAULT:
+            _DEFAULT[key] = load_encoder(path, model)
+        encoder = _DEFAULT[key]
     x = prepare_input(model, raw)
     outs = [encoder(x[i:i + batch], None if mask is None else mask[i:i + batch].to(x.device))
             for i in range(0, len(x), batch)]

@@ -33,15 +33,15 @@ def pose_errors(raw_pred: torch.Tensor, raw_gt: torch.Tensor, skeleton) -> dict[
 
 def optimize_wplus(model, raw, steps: int = 1000, lr: float = 0.1, pos_weight: float = 3e-3,
                    init: torch.Tensor | None = None, mask: torch.Tensor | None = None, batch: int = 32,
-                   progress: bool = False) -> torch.Tensor:
+                   progress: bool = False, schedule: bool = True) -> torch.Tensor:
     """Adam on W+ per clip: raw (B, E, 4, 64) -> W+ (B, n_latent, D).
 
     Loss per clip: MSE on the normalised tensor (known frames of ``mask`` (B, 64) only) +
     ``pos_weight`` x MSE of root-trajectory-free FK positions (cm²). Starts at ``init`` (default
     w̄); lr warms up over 5 % of the steps and ramps down (cosine) over the last 25 %, as the
-    StyleGAN2 projector. Clips are optimised as a batch: each clip's W+ only sees its own loss,
-    so batching does not change the result (up to float rounding, which Adam's first steps
-    amplify for near-zero gradients)."""
+    StyleGAN2 projector (``schedule=False``: constant lr). Clips are optimised as a batch: each
+    clip's W+ only sees its own loss, so batching does not change the result (up to float
+    rounding, which Adam's first steps amplify for near-zero gradients)."""
     from tqdm import tqdm
 
     target = prepare_input(model, raw)
@@ -60,7 +60,7 @@ def optimize_wplus(model, raw, steps: int = 1000, lr: float = 0.1, pos_weight: f
             t = s / max(1, steps)
             ramp = min(1.0, (1.0 - t) / 0.25)
             ramp = (0.5 - 0.5 * math.cos(math.pi * ramp)) * min(1.0, (t + 1e-9) / 0.05 + 0.05)
-            opt.param_groups[0]["lr"] = lr * ramp
+            opt.param_groups[0]["lr"] = lr * ramp if schedule else lr
             pred = model.G.synthesis(w)
             rec = ((pred - tgt) ** 2 * m).sum(dim=(1, 2, 3)) / (m.sum(dim=(1, 2, 3)) * tgt.shape[1] * tgt.shape[2])
             pos_p = local_positions_cm(norm.denormalize(pred), sk)
@@ -92,7 +92,6 @@ def eval_encoder(model, encoder, dataset, n: int = 32, steps=(100, 1000), batch:
                  continuity: bool = True, progress: bool = True) -> dict:
     """Encoder vs optimisation (from w̄, ``steps``) and the hybrid encoder + ``refine`` Adam steps
     on ``n`` test windows (evenly spaced over the test split)."""
-    from .apps import complete_windows
     from .encoder import invert
 
     test = dataset.test if len(dataset.test) else dataset.train
@@ -157,9 +156,13 @@ def prefix_continuity(model, encoder, gt: torch.Tensor, dataset, prefix: int | N
     # velocity jumps touching the cut: t = N-2 (v(N-1) -> v(N)) and N-1 (v(N) -> v(N+1)).
     cut_speed = speed[:, prefix - 1]
     cut_jump = jump[:, prefix - 2:prefix].amax(-1)
+    after = jump[:, prefix:prefix + 16].amax(-1)  # inside the blend that follows the cut
+    p99 = torch.quantile(d_jump.flatten(), 0.99)
     return {"prefix": prefix, "cut_speed_cm_max": round(float(cut_speed.max()), 3),
             "cut_speed_cm_mean": round(float(cut_speed.mean()), 3),
             "data_speed_cm_p99": round(float(torch.quantile(d_speed.flatten(), 0.99)), 3),
             "cut_jump_cm_max": round(float(cut_jump.max()), 3), "cut_jump_cm_mean": round(float(cut_jump.mean()), 3),
-            "data_jump_cm_p99": round(float(torch.quantile(d_jump.flatten(), 0.99)), 3),
-            "cut_jump_above_p99": int((cut_jump > torch.quantile(d_jump.flatten(), 0.99)).sum())}
+            "data_jump_cm_p99": round(float(p99), 3), "cut_jump_above_p99": int((cut_jump > p99).sum()),
+            "blend_jump_cm_max": round(float(after.max()), 3), "blend_jump_above_p99": int((after > p99).sum()),
+            "data_blend_above_p99_frac": round(float((d_jump[:, prefix:prefix + 16].amax(-1) > p99).float().mean()), 3),
+            "n_windows": len(gt)}

@@ -58,7 +58,8 @@ class EncoderTrainConfig:
 
 class EncoderTrainer:
     def __init__(self, gen_ckpt, data, out_dir, enc_cfg: EncoderConfig | None = None,
-                 train_cfg: EncoderTrainConfig | None = None, resume: bool = False, progress: bool = True):
+                 train_cfg: EncoderTrainConfig | None = None, resume: bool = False, progress: bool = True,
+                 init: str | None = None):
         self.out = Path(out_dir)
         self.progress = progress
         ckpt = self.out / "checkpoint.safetensors"
@@ -98,6 +99,10 @@ class EncoderTrainer:
         self.iteration, self.elapsed = 0, 0.0
         if state is not None:
             self._restore(*state)
+        elif init:  # start from another encoder of this generator (e.g. fine-tune a plain one for a mask)
+            from .encoder import load_encoder
+
+            self.enc.load_state_dict(load_encoder(init, self.model).state_dict())
 
     # --- one iteration ---------------------------------------------------------------------------
     def lr_at(self) -> float:

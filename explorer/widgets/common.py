@@ -20,7 +20,7 @@ class UI:
     rects: dict = field(default_factory=dict)  # item name -> (x0, y0, x1, y1), for tests
     paths: dict = field(default_factory=lambda: {
         "state": "explorer_state.json", "bvh": "motion.bvh", "video": "motion.mp4",
-        "screenshot": "explorer.png", "ckpt": ""})
+        "screenshot": "explorer.png", "ckpt": "", "import": ""})
     video_frames: int = 64
     seed_a: int = 1
     seed_b: int = 2
@@ -29,6 +29,9 @@ class UI:
     pending_scale: float | None = None
     wide_timeline: bool = True
     strip: list = field(default_factory=lambda: [5, 0.0, 1.3])  # count, from, to
+    import_start: int | None = None  # the window-start slider while it is dragged
+    header_open: dict = field(default_factory=dict)  # panel title -> open/close it on the next frame
+    dir_n: int = 2000  # samples for computing directions
 
 
 def record(ui: UI, name: str) -> None:
@@ -51,6 +54,12 @@ def u32(c, a: float = 1.0) -> int:
 
 def dim(text: str) -> None:
     imgui.text_disabled(text)
+
+
+def dim_wrapped(text: str) -> None:
+    imgui.push_text_wrap_pos(0.0)
+    imgui.text_disabled(text)
+    imgui.pop_text_wrap_pos()
 
 
 def same_line_if_fits(next_label: str, extra: float = 0.0) -> None:

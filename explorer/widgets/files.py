@@ -1,10 +1,10 @@
-"""Checkpoint, state save/load, BVH / video / screenshot export (file names typed in)."""
+"""Checkpoint, BVH import, state save/load, BVH / video / screenshot export (file names typed in)."""
 
 from __future__ import annotations
 
 from imgui_bundle import imgui
 
-from .common import UI, dim, tip
+from .common import UI, dim, record, tip
 
 
 def _path(ui: UI, key: str, label: str) -> None:
@@ -20,6 +20,30 @@ def draw(ui: UI) -> None:
     _path(ui, "ckpt", "checkpoint")
     if imgui.button("Load ckpt"):
         ctl.load_checkpoint(ui.paths["ckpt"])
+    imgui.separator_text("import BVH")
+    _path(ui, "import", "bvh")
+    if imgui.button("Open"):
+        ctl.import_bvh(ui.paths["import"])
+        ui.header_open["Imported BVH"] = True
+    record(ui, "import_open")
+    tip("Read a BVH (joints matched to the model by name, resampled to 30 fps), encode 64 frames into W+ "
+        "and show the reconstruction beside the original. You can also drop a .bvh onto the window.")
+    imgui.set_next_item_width(-ui.font_px * 5.5)
+    _, ctl.encoder_path = imgui.input_text_with_hint("encoder", "auto (beside the checkpoint, assets/)",
+                                                     ctl.encoder_path)
+    tip("Encoder checkpoint (modi train-encoder). Empty: encoder.safetensors beside the checkpoint, "
+        "$MODI_ENCODER or assets/encoder.safetensors; without one, optimisation-based inversion.")
+    methods = ctl.IMPORT_METHODS
+    imgui.set_next_item_width(ui.font_px * 7)
+    changed, i = imgui.combo("inversion", methods.index(ctl.import_method), ["auto", "encoder", "optimisation"])
+    if changed:
+        ctl.import_method = methods[i]
+    if ctl.import_method != "encoder":
+        imgui.same_line()
+        imgui.set_next_item_width(ui.font_px * 5)
+        _, steps = imgui.input_int("steps", ctl.opt_steps, 50, 200)
+        ctl.opt_steps = max(1, min(int(steps), 20000))
+        tip("Adam steps of the optimisation-based inversion")
     imgui.separator_text("state")
     _path(ui, "state", "state")
     if imgui.button("Save"):
@@ -32,7 +56,7 @@ def draw(ui: UI) -> None:
     _path(ui, "bvh", "bvh")
     if imgui.button("BVH"):
         ctl.export_bvh(ui.paths["bvh"], 0)
-    tip("The shown motion (crowd: agent 0) as BVH at 30 fps.")
+    tip("The shown motion (crowd: agent 0; an imported clip: its reconstruction, with edits) as BVH at 30 fps.")
     _path(ui, "video", "video")
     if imgui.button("Video"):
         ctl.export_video(ui.paths["video"], ui.video_frames, (1280, 720))

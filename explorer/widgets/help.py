@@ -28,6 +28,8 @@ SHORTCUTS = (
     ("Map: click a point", "play that sample"),
     ("Map: click empty space", "blend the nearest samples' W"),
     ("Map: right-click a point", "set it as A or B, play its cluster"),
+    ("Drop a .bvh onto the window", "import it: encode 64 frames, show beside the original"),
+    ("Edit: right-click a slider", "step back to 0"),
 )
 
 

@@ -41,12 +41,9 @@ def headless(gl_ctx):
 
 
 @pytest.fixture(scope="session")
-def tiny_ckpt(tmp_path_factory) -> Path:
-    import torch
-
+def tiny_data(tmp_path_factory) -> Path:
+    """A tiny prepared dataset (4 synthetic walks)."""
     from modi.cli import main as modi_main
-    from modi.generator import ModelConfig
-    from modi.train import TrainConfig, Trainer
     from synth import walk_text
 
     root = tmp_path_factory.mktemp("explorer_ckpt")
@@ -56,6 +53,17 @@ def tiny_ckpt(tmp_path_factory) -> Path:
         (clips / f"walk_{i}.bvh").write_text(walk_text(n_frames=100, seed=i, turn=0.3 * i))
     assert modi_main(["data", "prepare", str(clips), "--out", str(root / "tiny.npz"), "--workers", "1",
                       "--quiet"]) == 0
+    return root / "tiny.npz"
+
+
+@pytest.fixture(scope="session")
+def tiny_ckpt(tiny_data) -> Path:
+    import torch
+
+    from modi.generator import ModelConfig
+    from modi.train import TrainConfig, Trainer
+
+    root = tiny_data.parent
     torch.manual_seed(0)
     cfg = TrainConfig(batch=4, iters=2, ckpt_every=1000, sample_every=1000, log_every=1, d_reg_every=2,
                       g_reg_every=2, device="cpu")
@@ -64,6 +72,26 @@ def tiny_ckpt(tmp_path_factory) -> Path:
     for _ in range(2):
         tr.step()
     return tr.save()
+
+
+@pytest.fixture(scope="session")
+def tiny_encoder(tiny_ckpt, tiny_data) -> Path:
+    """An encoder for tiny_ckpt, trained for 2 iterations by the encoder module's trainer (its
+    head starts at zero, so 2 steps are enough to make W+ differ from w̄ a little)."""
+    import torch
+
+    from modi.encoder import EncoderConfig
+    from modi.train_encoder import EncoderTrainConfig, EncoderTrainer
+
+    torch.manual_seed(0)
+    out = tiny_data.parent / "encoder_run"
+    cfg = EncoderTrainConfig(batch=4, iters=2, ckpt_every=1000, eval_every=1000, sample_every=1000, log_every=1,
+                             n_eval=4, device="cpu", minutes=None)
+    tr = EncoderTrainer(str(tiny_ckpt), str(tiny_data), str(out), EncoderConfig(), cfg, progress=False)
+    for _ in range(2):
+        tr.step()
+    tr.save()
+    return out / "encoder.safetensors"
 
 
 @pytest.fixture()

@@ -76,3 +76,55 @@ def test_window_click_drag_screenshot(tiny_ckpt, tmp_path, xvfb_display):
     diff = np.abs(hl - view.astype(int)).max(-1)[40:top]  # above 40 px: the view's caption
     frac = (diff > 2).mean()  # (a lone edge pixel may round differently between GLX and EGL)
     assert frac < 1e-3, f"window and headless differ by up to {diff.max()} in {frac:.2%} of pixels"
+
+
+def test_window_drop_a_bvh_and_edit(tiny_ckpt, tiny_encoder, tmp_path, xvfb_display):
+    """Drop a BVH onto the window (the glfw drop callback), see it beside its reconstruction, drop
+    a foreign one (error popup naming the joints), compute directions and edit in the Edit panel."""
+    import shutil
+
+    from PIL import Image
+
+    from modi.synthetic import walk_text
+
+    ckpt = shutil.copy(tiny_ckpt, tmp_path / "tiny.safetensors")  # its directions are written beside it
+    walk, foreign = tmp_path / "walk.bvh", tmp_path / "foreign.bvh"
+    walk.write_text(walk_text(n_frames=90, seed=2))
+    foreign.write_text(walk_text(n_frames=70).replace("LowerArm_L", "ForeArm_L"))
+    st = ExplorerState()
+    st.map.n, st.map.method, st.map.k = 128, "pca", 4
+    save_state(st, tmp_path / "start.json")
+    shots = {k: tmp_path / f"{k}.png" for k in ("side", "edit")}
+    script = [
+        {"wait": "motion", "timeout": 60}, {"wait": "map_final", "timeout": 60},
+        {"ctl": "set_import_options", "kwargs": {"encoder": str(tiny_encoder)}},
+        {"drop": [str(walk)]}, {"wait": "import", "timeout": 60}, {"frames": 3},
+        {"screenshot": str(shots["side"])},
+        {"drop": [str(foreign)]}, {"wait": "idle", "timeout": 60}, {"frames": 2},
+        {"drop": [str(tmp_path / "start.json")]}, {"frames": 2},
+        {"open": ["Edit (directions)"], "close": ["Truncation", "Interpolation & mixing", "Imported BVH"]},
+        {"ctl": "compute_directions", "args": [160]}, {"wait": "idle", "timeout": 120},
+        {"ctl": "set_edit_step", "args": ["root_speed", 0.5]}, {"ctl": "select_direction", "args": ["root_speed"]},
+        {"wait": "idle", "timeout": 60}, {"frames": 3},
+        {"screenshot": str(shots["edit"])}, {"save_state": str(tmp_path / "end.json")},
+    ]
+    (tmp_path / "script.json").write_text(json.dumps(script))
+    env = dict(os.environ, DISPLAY=xvfb_display, MODI_EXPLORER_CACHE=str(tmp_path / "cache"))
+    res = subprocess.run([sys.executable, "-m", "explorer.app", "--ckpt", str(ckpt), "--state", str(tmp_path / "start.json"),
+                          "--size", "1024x640", "--test-script", str(tmp_path / "script.json"), "--test-report",
+                          str(tmp_path / "report.json")], capture_output=True, text=True, cwd=REPO, timeout=240, env=env)
+    assert res.returncode == 0, res.stderr[-3000:]
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert len(rep["errors"]) == 2 and "LowerArm_L" in rep["errors"][0] and "foreign.bvh" in rep["errors"][0], rep
+    assert "drop a .bvh" in rep["errors"][1]
+    end = json.loads((tmp_path / "end.json").read_text())
+    assert end["imported"]["path"] == str(walk.resolve()) and end["imported"]["method"] == "encoder"
+    assert end["edit"]["steps"] == {"root_speed": 0.5} and "edit_curve" in rep["rects"]
+    img = np.asarray(Image.open(shots["side"]).convert("RGB")).astype(int)
+    x0, y0, x1, y1 = (int(v) for v in rep["rects"]["view"])
+    view = img[y0:y1, x0:x1]
+    r, b = view[..., 0], view[..., 2]
+    assert ((r - b > 60) & (r > 90)).sum() > 100, "the reconstruction (orange) is drawn"
+    assert rep["roles"] == ["main", "original"], "the original is drawn beside it"
+    edit = np.asarray(Image.open(shots["edit"]).convert("RGB")).astype(int)
+    assert np.abs(edit[:, x1:] - img[:, x1:]).max(-1).mean() > 2, "the Edit panel shows"

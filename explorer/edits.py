@@ -1,0 +1,236 @@
+"""Semantic edits along attribute directions (the Edit panel), worker side.
+
+Directions are InterFaceGAN-style unit normals n̂ in W fitted by ``modi.evaluation.latent_eval``
+and cached beside the checkpoint as ``<ckpt stem>.directions.safetensors`` (the shipped default:
+``assets/default.directions.safetensors``).  An edit moves W+ slots ``[lo, hi]`` of every shown
+character by ``Σ step_k n̂_k`` *after* truncation, so a step is in the same W units as the
+direction's fitted edit radius whatever ψ is, and step 0 leaves W+ bit-identical.
+
+The response curve of a direction is the attribute score of the shown main motion edited by
+``α n̂`` for ``α`` in ``linspace(−r, r, 9)`` (the direction's own step replaced, the other edits
+kept).  Computing directions for a checkpoint that has none samples N latents, scores them in
+chunks (progress) into the score cache ``fit_directions`` reads, then fits the SVMs through it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from modi.errors import ModiError
+
+DEFAULT_RADIUS = 3.0
+CURVE_STEPS = 9
+
+
+@dataclass
+class DirectionSet:
+    """What the UI shows of a directions file (pure numpy; the normals stay in the worker too)."""
+
+    path: str
+    names: list
+    attrs: dict  # name -> attribute scored for it (ortho variants score their base attribute)
+    radius: dict  # name -> edit radius (slider / curve range)
+    val_accuracy: dict
+    remaining_accuracy: dict
+    n_train: dict
+    cosine: np.ndarray  # (K, K) in the order of names
+    normals: dict = field(repr=False, default_factory=dict)  # name -> (D,) float32
+    note: str = ""  # e.g. fitted for another checkpoint hash
+    seconds: float = 0.0
+
+
+def directions_file(ckpt: str) -> Path:
+    """<ckpt stem>.directions.safetensors beside the checkpoint (the latent_eval cache)."""
+    from modi.evaluation.latent_eval import directions_path
+
+    return directions_path(ckpt)
+
+
+def _radius(d) -> float:
+    r = d.metadata.get("edit_radius")
+    try:
+        r = float(r)
+    except (TypeError, ValueError):
+        return DEFAULT_RADIUS
+    return r if np.isfinite(r) and r > 0 else DEFAULT_RADIUS
+
+
+def load_direction_set(path, model_hash: str = "", latent_dim: int | None = None) -> DirectionSet:
+    """Read a directions file (ModiError naming it when unreadable or for another latent size)."""
+    from modi.attributes import ALIASES
+    from modi.directions import cosine_matrix, load_directions
+
+    dirs = load_directions(path)
+    if not dirs:
+        raise ModiError(f"{path}: holds no directions")
+    names = sorted(dirs, key=lambda n: (n.endswith(".ortho"), n))
+    for n in names:
+        if latent_dim is not None and dirs[n].normal.shape != (latent_dim,):
+            raise ModiError(f"{path}: direction {n!r} has {dirs[n].normal.size} values, this model's W has "
+                            f"{latent_dim} (a file for another model?)")
+    hashes = {str(dirs[n].metadata.get("params", {}).get("ckpt_hash", "")) for n in names} - {""}
+    note = ""
+    if model_hash and hashes and model_hash not in hashes:
+        note = f"fitted for checkpoint {', '.join(sorted(hashes))}, not {model_hash}: recompute for exact directions"
+    attrs = {}
+    for n in names:
+        base = dirs[n].attr or n.removesuffix(".ortho")
+        attrs[n] = ALIASES.get(base, base)
+    return DirectionSet(
+        path=str(path), names=names, attrs=attrs, radius={n: _radius(dirs[n]) for n in names},
+        val_accuracy={n: float(dirs[n].val_accuracy) for n in names},
+        remaining_accuracy={n: float(dirs[n].remaining_accuracy) for n in names},
+        n_train={n: int(dirs[n].n_train) for n in names},
+        cosine=cosine_matrix([dirs[n] for n in names]),
+        normals={n: np.asarray(dirs[n].normal, np.float32) for n in names}, note=note)
+
+
+def find_directions(model) -> tuple[DirectionSet | None, str]:
+    """The directions beside ``model``'s checkpoint, or (None, why not)."""
+    path = directions_file(model.path)
+    if not path.is_file():
+        return None, f"no directions file for this checkpoint ({path.name})"
+    try:
+        return load_direction_set(path, model.hash, model.latent_dim), ""
+    except ModiError as exc:
+        return None, str(exc)
+
+
+# ------------------------------------------------------------------------------- applying
+def slot_range(slots, n_latent: int) -> tuple[int, int]:
+    """Inclusive [lo, hi] clipped to the model's W+ slots (None = all)."""
+    if slots is None:
+        return 0, n_latent - 1
+    lo = int(np.clip(slots[0], 0, n_latent - 1))
+    return lo, int(np.clip(slots[1], lo, n_latent - 1))
+
+
+def edit_offset(dset: DirectionSet | None, steps: dict, latent_dim: int, notes: list | None = None,
+                skip: str | None = None) -> np.ndarray | None:
+    """Σ step · n̂ (D,) float32 over the non-zero steps (None when nothing moves)."""
+    total = np.zeros(latent_dim, np.float64)
+    moved = False
+    for name, step in sorted(steps.items()):
+        if name == skip or float(step) == 0.0:
+            continue
+        n = None if dset is None else dset.normals.get(name)
+        if n is None:
+            if notes is not None:
+                notes.append(f"edit: direction {name!r} is not loaded: ignored")
+            continue
+        total += float(step) * n.astype(np.float64)
+        moved = True
+    return total.astype(np.float32) if moved else None
+
+
+def apply_edit(w_plus: np.ndarray, offset: np.ndarray | None, lo: int, hi: int, rows=None) -> np.ndarray:
+    """w_plus (B, L, D): add offset to slots lo..hi of the given rows (default all), in place."""
+    if offset is None:
+        return w_plus
+    rows = slice(None) if rows is None else rows
+    w_plus[rows, lo:hi + 1] += offset
+    return w_plus
+
+
+# ------------------------------------------------------------------------------- scores
+def roles_for(names):
+    """JointRoles of the model's skeleton, or None when the attribute scores cannot name it."""
+    from modi.attributes import JointRoles
+
+    try:
+        return JointRoles.from_names(list(names))
+    except ModiError:
+        return None
+
+
+def live_scores(attrs, joints: np.ndarray, contacts: np.ndarray, roles) -> dict:
+    """{attr: float} for one motion (T, J, 3) metres (modi.attributes.score on the shown joints)."""
+    from modi.attributes import score
+
+    out = {}
+    for a in sorted(set(attrs)):
+        try:
+            out[a] = float(score(a, joints[None], roles, contacts=contacts[None])[0])
+        except ModiError:
+            continue
+    return out
+
+
+def response_curve(model, dset: DirectionSet, name: str, base_w_plus: np.ndarray, lo: int, hi: int,
+                   radius: float, steps: int = CURVE_STEPS, clean_feet: bool = False, progress=None) -> dict:
+    """Score of G(base + α n̂ on slots lo..hi) for α in linspace(−radius, radius, steps)."""
+    import torch
+
+    if name not in dset.normals:
+        raise ModiError(f"no direction {name!r}")
+    roles = roles_for(model.skeleton.names)
+    if roles is None:
+        raise ModiError("the attribute scores cannot find the body parts of this skeleton")
+    alphas = np.linspace(-float(radius), float(radius), int(steps)).astype(np.float64)
+    w = np.repeat(np.asarray(base_w_plus, np.float32)[None], len(alphas), 0)
+    w[:, lo:hi + 1] += (alphas[:, None] * dset.normals[name][None].astype(np.float64)).astype(np.float32)[:, None]
+    if progress is not None:
+        progress(0.1, f"response curve of {name}: synthesising {len(alphas)} motions")
+    batch = model.synthesize(torch.as_tensor(w))
+    if clean_feet:
+        from .latents import clean_feet_available
+        if clean_feet_available():
+            from modi.footik import clean_batch
+            batch = clean_batch(model, batch)
+    from modi.attributes import score
+
+    s = score(dset.attrs[name], batch.joints, roles, contacts=batch.contacts)
+    return {"name": name, "attr": dset.attrs[name], "alphas": alphas, "scores": np.asarray(s, np.float64),
+            "slots": [lo, hi]}
+
+
+# ------------------------------------------------------------------------------- computing
+def compute_directions(model, n: int = 2000, chunk: int = 128, progress=None, cancelled=None) -> DirectionSet | None:
+    """Sample n latents, score every attribute in chunks (progress), fit one direction per
+    attribute with ``modi.evaluation.latent_eval.fit_directions`` (which writes the directions
+    and the score cache beside the checkpoint) and return the loaded set (None if cancelled).
+
+    The chunked scores are written to latent_eval's score cache with the parameters it checks,
+    so fit_directions only fits the SVMs; if that format ever changes it re-scores by itself
+    (slower, no progress), the result is the same."""
+    import torch
+
+    from modi.attributes import ATTRIBUTES
+    from modi.evaluation import latent_eval as le
+
+    if not model.path:
+        raise ModiError("the model has no checkpoint file to store directions beside")
+    t0 = time.perf_counter()
+    seed = 0
+    params = {"ckpt_hash": model.hash, "n": int(n), "seed": seed, "space": "W", "truncation": 1.0}
+    w = model.sample_w(seed * 10_000_000 + np.arange(n), 1.0)
+    attrs = list(ATTRIBUTES)
+    parts: dict = {a: [] for a in attrs}
+    for i in range(0, n, chunk):
+        if progress is not None:
+            progress(0.9 * i / n, f"scoring latents {i}/{n}")
+        if cancelled is not None and cancelled():
+            return None
+        s = le.score_latents(model, w[i:i + chunk], attrs)
+        for a in attrs:
+            parts[a].append(s[a])
+    scores = {a: np.concatenate(v) for a, v in parts.items()}
+    try:
+        le._save_scores(le.scores_path(model.path), params, scores)
+    except (AttributeError, OSError):
+        pass  # fit_directions scores again itself
+    if progress is not None:
+        progress(0.92, "fitting linear SVMs")
+    with torch.no_grad():
+        dirs, _, failed = le.fit_directions(model, model.path, attrs, n=n, seed=seed)
+    if not dirs:
+        raise ModiError("no direction could be fitted: " + "; ".join(f"{k}: {v}" for k, v in failed.items()))
+    out = load_direction_set(directions_file(model.path), model.hash, model.latent_dim)
+    out.seconds = time.perf_counter() - t0
+    if failed:
+        out.note = "not fitted: " + "; ".join(f"{k} ({v})" for k, v in sorted(failed.items()))
+    return out

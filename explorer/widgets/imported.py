@@ -1,0 +1,61 @@
+"""The imported BVH: which window, original beside / overlaid / hidden, reuse its W+ as the current
+latent or as A / B (the file is opened in Files & export or dropped onto the window)."""
+
+from __future__ import annotations
+
+from imgui_bundle import imgui
+
+from .common import UI, dim, dim_wrapped, record, same_line_if_fits, tip
+
+MODES = (("side_by_side", "side by side"), ("overlay", "overlay"), ("hidden", "hide original"))
+
+
+def draw(ui: UI) -> None:
+    ctl = ui.ctl
+    im = ctl.state.imported
+    prog = ctl.worker.progress.get("import") if ctl.worker is not None else None
+    if prog is not None:
+        imgui.progress_bar(prog[0], imgui.ImVec2(-1, 0), prog[1][:48] or "importing")
+    elif ctl.import_pending:
+        dim("importing ...")
+    if im is None:
+        if not ctl.import_pending:
+            dim_wrapped("Open a BVH in Files & export, or drop one onto the window.")
+        return
+    imgui.text_wrapped(im.label)
+    info = ctl.clip_info
+    if info is not None:
+        last = info.max_start
+        if ui.import_start is None:
+            ui.import_start = im.window_start
+        imgui.begin_disabled(last == 0)
+        _, ui.import_start = imgui.slider_int("window start", int(ui.import_start), 0, max(last, 1),
+                                              f"frame %d (of {info.n_frames})")
+        record(ui, "import_window")
+        tip("The 64 frames (30 fps) encoded into W+; applied when you let go.")
+        if imgui.is_item_deactivated_after_edit():
+            ctl.set_import_window(min(int(ui.import_start), last))
+        elif not imgui.is_item_active() and not ctl.import_pending:
+            ui.import_start = im.window_start  # follow the state (a loaded file, a finished import)
+        imgui.end_disabled()
+    for i, (mode, name) in enumerate(MODES):
+        if i:
+            same_line_if_fits(name)
+        if imgui.radio_button(name, im.view_mode == mode):
+            ctl.set_import_view(mode)
+    tip("The original window beside the reconstruction (ivory), or overlaid as a ghost.")
+    showing = ctl.state.latent.w == im.w and ctl.state.view == "single"
+    if imgui.small_button("show reconstruction" if not showing else "showing it"):
+        ctl.use_imported("current")
+    tip("Make the imported W+ the current latent (truncation, edits and crowds apply to it).")
+    imgui.same_line()
+    if imgui.small_button("= A##imp"):
+        ctl.use_imported("A")
+    imgui.same_line()
+    if imgui.small_button("= B##imp"):
+        ctl.use_imported("B")
+    imgui.same_line()
+    if imgui.small_button("clear##imp"):
+        ctl.clear_import()
+    if ctl.last_import is not None and ctl.last_import.note:
+        dim_wrapped(ctl.last_import.note)

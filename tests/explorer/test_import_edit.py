@@ -1,0 +1,282 @@
+"""Bring your own BVH (import -> W+ -> reconstruction beside the original) and the Edit panel
+(direction steps on a W+ slot range, live scores, response curves, directions computed in the
+background), through the controller + worker with a real tiny checkpoint and encoder, no window."""
+from __future__ import annotations
+
+import shutil
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from explorer.controller import Controller
+from explorer.jobs import Session, make_worker
+from explorer.scene_build import build_scene
+from explorer.state import ExplorerState, decode_w, load_state
+from modi.synthetic import walk_text
+
+
+def settle(ctl: Controller, timeout: float = 60.0) -> None:
+    end = time.monotonic() + timeout
+    while True:
+        ctl.update(0.0)
+        if not ctl.worker.busy():
+            ctl.update(0.0)
+            if not ctl.worker.busy():
+                return
+        assert time.monotonic() < end, "worker did not settle"
+        time.sleep(0.005)
+
+
+def make_ctl(ckpt) -> Controller:
+    state = ExplorerState()
+    state.map.n, state.map.method, state.map.k = 96, "pca", 4
+    session = Session(embed_server=False)
+    c = Controller(state, make_worker(session))
+    c.session = session
+    c.load_checkpoint(ckpt)
+    settle(c)
+    assert c.model_info is not None and c.motion is not None, c.messages
+    return c
+
+
+@pytest.fixture()
+def ctl(tiny_ckpt, cache_dir, monkeypatch):
+    monkeypatch.delenv("MODI_ENCODER", raising=False)
+    c = make_ctl(tiny_ckpt)
+    yield c
+    c.worker.close()
+
+
+@pytest.fixture(scope="module")
+def edit_ckpt(tiny_ckpt, tmp_path_factory):
+    """A private copy of the tiny checkpoint: its directions file is written beside it."""
+    d = tmp_path_factory.mktemp("edit_ckpt")
+    return shutil.copy(tiny_ckpt, d / "tiny.safetensors")
+
+
+@pytest.fixture()
+def walk(tmp_path):
+    p = tmp_path / "my walk.bvh"
+    p.write_text(walk_text(n_frames=100, seed=3, turn=0.2))
+    return p
+
+
+def test_version_1_state_files_still_load(tmp_path):
+    import json
+
+    d = ExplorerState().to_dict()
+    d.pop("imported"), d.pop("edit")
+    d["version"] = 1
+    (tmp_path / "v1.json").write_text(json.dumps(d))
+    s = load_state(tmp_path / "v1.json")
+    assert s.imported is None and s.edit.steps == {} and s.version == 2
+    bad = dict(ExplorerState().to_dict(), edit={"steps": {"root_speed": "x"}, "slots": None, "selected": None})
+    (tmp_path / "bad.json").write_text(json.dumps(bad))
+    with pytest.raises(Exception, match="edit.steps.root_speed"):
+        load_state(tmp_path / "bad.json")
+    bad = dict(ExplorerState().to_dict(), imported={"path": "a.bvh", "view_mode": "sideways"})
+    (tmp_path / "bad.json").write_text(json.dumps(bad))
+    with pytest.raises(Exception, match="imported.view_mode"):
+        load_state(tmp_path / "bad.json")
+
+
+def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
+    from modi.bvh import read_bvh
+    from modi.encoder import invert, load_encoder
+
+    model = ctl.session.model
+    ctl.encoder_path = str(tiny_encoder)
+    ctl.import_bvh(walk)
+    settle(ctl)
+    im = ctl.state.imported
+    assert im is not None and im.method == "encoder" and im.window_start == 0 and im.view_mode == "side_by_side"
+    assert ctl.clip_info.n_frames == 100 and ctl.clip_info.max_start == 36
+    # the current latent is the window's W+, exactly what the encoder gives for that window
+    wp = decode_w(ctl.state.latent.w).reshape(model.n_latent, model.latent_dim)
+    raw, _, _ = ctl.session.clips.window(model, str(walk), 0)
+    want = invert(model, torch.as_tensor(raw)[None], load_encoder(tiny_encoder, model))[0].numpy()
+    np.testing.assert_array_equal(wp, want)
+    assert ctl.state.psi == 1.0 and np.array_equal(ctl.motion.w_plus[0], wp)
+    # reconstruction + the original beside it, both 64 frames, finite
+    mo = ctl.motion
+    assert mo.roles == ["main", "original"] and mo.joints.shape[:2] == (2, 64) and np.isfinite(mo.joints).all()
+    assert mo.positions[1, 0] < mo.positions[0, 0] - 0.5
+    frame, _, labels = build_scene(ctl.state, mo, ctl.skeleton)
+    assert len(frame.joints) == 2 and frame.ghost is None and {t for _, t in labels} >= {"original", "reconstruction"}
+    # marked on the map (its mean W projected among the nearest samples)
+    xy = ctl.map_markers()["current"]
+    assert xy is not None and all(0 <= v <= 1 for v in xy)
+    # another window, then the overlay view
+    ctl.set_import_window(30)
+    settle(ctl)
+    assert ctl.state.imported.window_start == 30 and ctl.state.imported.w != im.w
+    first = mo.joints[1]
+    assert not np.allclose(ctl.motion.joints[1], first)
+    ctl.set_import_window(500)  # clipped to the last full window
+    settle(ctl)
+    assert ctl.state.imported.window_start == 36
+    ctl.set_import_view("overlay")
+    settle(ctl)
+    assert ctl.motion.roles == ["main", "ghost original"]
+    frame, _, _ = build_scene(ctl.state, ctl.motion, ctl.skeleton)
+    assert len(frame.joints) == 1 and frame.ghost.shape == (1, len(ctl.skeleton.names), 3)
+    # the imported W+ as endpoint A of an interpolation and under a crowd
+    ctl.use_imported("A")
+    ctl.set_endpoint("B", seed=4)
+    ctl.set_view("interp")
+    ctl.set_t(0.0)
+    settle(ctl)
+    np.testing.assert_array_equal(ctl.motion.main_w, decode_w(ctl.state.imported.w).reshape(wp.shape))
+    ctl.use_imported()
+    ctl.set_crowd(n=4)
+    settle(ctl)
+    assert ctl.motion.roles[:4] == ["main", "agent", "agent", "agent"] and ctl.motion.roles[-1] == "ghost original"
+    # export: the shown (reconstructed) motion as BVH
+    ctl.set_crowd(n=1)
+    settle(ctl)
+    ctl.export_bvh(tmp_path / "recon.bvh")
+    settle(ctl)
+    data = read_bvh(tmp_path / "recon.bvh")
+    assert data.num_frames == 64 and np.isfinite(data.motion).all(), ctl.messages[-3:]
+
+
+def test_foreign_skeleton_and_bad_files_are_errors_in_the_status(ctl, tmp_path):
+    foreign = tmp_path / "foreign.bvh"
+    foreign.write_text(walk_text(n_frames=80).replace("LowerArm_L", "ForeArm_L").replace("Toes_R", "ToeBase_R"))
+    ctl.import_bvh(foreign)
+    settle(ctl)
+    assert ctl.status.startswith("error: import:") and "missing" in ctl.status
+    assert "LowerArm_L" in ctl.status and "Toes_R" in ctl.status
+    assert ctl.state.imported is None and ctl.motion is not None
+    for bad, msg in ((tmp_path / "nope.bvh", "no such file"), (tmp_path, "no such file"), ("", "type the path")):
+        ctl.import_bvh(bad)
+        assert msg in ctl.status, ctl.status
+    (tmp_path / "x.txt").write_text("HIERARCHY")
+    ctl.import_bvh(tmp_path / "x.txt")
+    assert "not a .bvh" in ctl.status
+    broken = tmp_path / "broken.bvh"
+    broken.write_text("HIERARCHY\nROOT Hips {\n")
+    ctl.import_bvh(broken)
+    settle(ctl)
+    assert ctl.status.startswith("error: import:") and "broken.bvh" in ctl.status
+
+
+def test_without_an_encoder_optimisation_is_used(ctl, walk):
+    model = ctl.session.model
+    ctl.opt_steps = 3
+    ctl.import_bvh(walk, window_start=10)
+    settle(ctl)
+    im = ctl.state.imported
+    assert im.method == "optimisation" and im.window_start == 10, ctl.messages[-3:]
+    assert any("no encoder" in m for m in ctl.messages[-4:])
+    wp = decode_w(im.w).reshape(model.n_latent, model.latent_dim)
+    assert np.isfinite(wp).all() and not np.allclose(wp, model.w_avg.numpy()[None])
+
+
+def test_edit_panel_directions_steps_scores_and_curve(edit_ckpt, cache_dir):
+    ctl = make_ctl(edit_ckpt)
+    try:
+        assert ctl.directions is None and "no directions file" in ctl.directions_note
+        ctl.compute_directions(n=192)
+        assert ctl.directions_pending
+        settle(ctl, 120)
+        d = ctl.directions
+        assert d is not None and d.names and (edit_ckpt.parent / "tiny.directions.safetensors").is_file(), ctl.messages
+        assert d.cosine.shape == (len(d.names),) * 2 and np.allclose(np.diag(d.cosine), 1.0)
+        assert all(0 <= d.val_accuracy[n] <= 1 for n in d.names)
+        name = d.names[0]
+        n_hat = d.normals[name]
+        ctl.set_psi(0.8)
+        settle(ctl)
+        base = ctl.motion.w_plus.copy()
+        assert np.isfinite(ctl.live_score(name))
+        ctl.set_edit_step(name, 0.0)
+        settle(ctl)
+        assert np.array_equal(ctl.motion.w_plus, base), "step 0 changes nothing"
+        s = 0.75
+        ctl.set_edit_slots(2, 5)
+        ctl.set_edit_step(name, s)
+        settle(ctl)
+        moved = ctl.motion.w_plus[0] - base[0]
+        np.testing.assert_allclose(moved[2:6], np.broadcast_to(s * n_hat, (4, len(n_hat))), rtol=0, atol=1e-6)
+        assert np.array_equal(ctl.motion.w_plus[0, :2], base[0, :2]) and np.array_equal(ctl.motion.w_plus[0, 6:],
+                                                                                         base[0, 6:])
+        assert ctl.state.edit.steps == {name: s} and ctl.state.edit.slots == [2, 5]
+        # the selected direction's response curve (on the chosen slots), computed in the background
+        ctl.select_direction(name)
+        settle(ctl)
+        cv = ctl.curve
+        assert cv is not None and cv["name"] == name and len(cv["alphas"]) == 9
+        assert np.all(np.diff(cv["alphas"]) > 0) and np.isfinite(cv["scores"]).all()
+        assert cv["alphas"][0] == pytest.approx(-ctl.direction_radius(name)) and cv["slots"] == [2, 5]
+        # its own step does not change the curve (no new job); another direction's does
+        ran = len(ctl.worker.ran["curve"])
+        ctl.set_edit_step(name, -0.5)
+        settle(ctl)
+        assert len(ctl.worker.ran["curve"]) == ran
+        if len(d.names) > 1:
+            ctl.set_edit_step(d.names[1], 0.3)
+            settle(ctl)
+            assert len(ctl.worker.ran["curve"]) == ran + 1
+        ctl.reset_edits()
+        settle(ctl)
+        assert np.array_equal(ctl.motion.w_plus, base)
+        assert ctl.curve["slots"] == [2, 5], "the curve keeps the slot range when nothing is edited"
+        # a new controller finds the directions beside the checkpoint
+        c2 = make_ctl(edit_ckpt)
+        assert c2.directions is not None and c2.directions.names == d.names
+        c2.worker.close()
+    finally:
+        ctl.worker.close()
+
+
+@pytest.mark.gl
+def test_state_with_an_imported_clip_and_an_edit_renders_the_same(edit_ckpt, walk, tiny_encoder, tmp_path,
+                                                                   headless, cache_dir):
+    from explorer.headless import HeadlessSession
+
+    ctl = make_ctl(edit_ckpt)
+    try:
+        if ctl.directions is None:
+            ctl.compute_directions(n=192)
+            settle(ctl, 120)
+        name = ctl.directions.names[-1]
+        ctl.encoder_path = str(tiny_encoder)
+        ctl.import_bvh(walk, window_start=20)
+        settle(ctl)
+        ctl.set_edit_step(name, 0.6)
+        ctl.set_edit_slots(0, 3)
+        ctl.state.playback.frame = 21.0
+        settle(ctl)
+        ctl.orbit(20, 5)
+        want = ctl.motion.w_plus.copy()
+        path = ctl.save_state(tmp_path / "imported.json")
+        assert ctl.motion.roles == ["main", "original"]
+        loaded = load_state(path)
+        assert loaded.imported.path == str(walk.resolve()) and loaded.imported.window_start == 20
+        assert loaded.edit.steps == {name: 0.6} and loaded.edit.slots == [0, 3]
+        images = []
+        for st in (ctl.state.copy(), loaded):
+            hs = HeadlessSession(str(edit_ckpt), st)
+            assert hs.controller.motion.roles == ["main", "original"]
+            np.testing.assert_array_equal(hs.controller.motion.w_plus, ctl.motion.w_plus)
+            images.append(hs.image(headless, (320, 200)))
+            hs.close()
+        assert images[0].std() > 5 and np.array_equal(images[0], images[1])
+        # the window's controller loads it too: reconstruction, original and the clip's length
+        ctl.load_state(path)
+        settle(ctl)
+        assert ctl.clip_info is not None and ctl.clip_info.n_frames == 100
+        np.testing.assert_array_equal(ctl.motion.w_plus, want)
+        assert ctl.motion.roles == ["main", "original"]
+        # the video export (a headless child process) renders the imported clip too
+        ctl.export_video(tmp_path / "imported.mp4", frames=2, size=(64, 48))
+        end = time.monotonic() + 120
+        while ctl._video is not None and time.monotonic() < end:
+            ctl.update(0.0)
+            time.sleep(0.05)
+        assert (tmp_path / "imported.mp4").stat().st_size > 0, ctl.messages[-3:]
+    finally:
+        ctl.worker.close()

@@ -1,0 +1,249 @@
+"""Encoder, encoder training and the §4.2 applications on a tiny generator + synthetic walks."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from modi import apps
+from modi.bvh import read_bvh
+from modi.cli import main
+from modi.data import prepare
+from modi.encoder import (Encoder, EncoderConfig, build_encoder, encoder_losses, frame_mask, invert, load_encoder,
+                          parse_mask)
+from modi.errors import CheckpointError, SkeletonError
+from modi.generator import ModelConfig
+from modi.inversion import eval_encoder, optimize_wplus
+from modi.model import Model, topology_for
+from modi.motion import bvh_to_clip
+from modi.synthetic import walk_bvh, walk_text
+from modi.train import TrainConfig, Trainer
+from modi.train_encoder import EncoderTrainConfig, EncoderTrainer
+
+SMALL = dict(width=0.25, latent_dim=32, n_mlp=2)
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("enc")
+    src = root / "clips"
+    src.mkdir()
+    for i in range(6):
+        (src / f"walk_{i}.bvh").write_text(walk_text(n_frames=130, seed=i, turn=0.3 * i))
+    data = root / "tiny.npz"
+    prepare([str(src)], str(data), workers=1, progress=False)
+    tr = Trainer(str(data), str(root / "gen"), ModelConfig(**SMALL), TrainConfig(iters=0, device="cpu"), progress=False)
+    gen = tr.save()
+    enc_tr = small_enc_trainer(gen, data, root / "enc", iters=2)
+    enc_tr.run()
+    return {"root": root, "data": data, "gen": gen, "enc": root / "enc" / "encoder.safetensors",
+            "model": Model.load(gen)}
+
+
+def small_enc_trainer(gen, data, out, resume=False, mask="none", iters=2):
+    cfg = EncoderTrainConfig(batch=4, iters=iters, ckpt_every=1000, eval_every=1000, sample_every=1000, log_every=1,
+                             n_eval=4, device="cpu", minutes=None)
+    return EncoderTrainer(str(gen), str(data), str(out), EncoderConfig(mask=mask), cfg, resume=resume, progress=False)
+
+
+def test_encoder_shapes_gradients_and_size(setup):
+    model = setup["model"]
+    enc = build_encoder(model)
+    x = torch.randn(3, 24, 4, 64)
+    w = enc(x)
+    assert w.shape == (3, model.n_latent, 32)
+    assert torch.allclose(w, model.w_avg.expand_as(w))  # zero-initialised head: starts at w̄
+    opt = torch.optim.Adam(enc.parameters(), lr=1e-2)
+    for _ in range(2):  # the zero head passes gradient on from the second step
+        loss = encoder_losses(model.G.synthesis(enc(x)), model.normalizer.normalize(x), model.normalizer,
+                              model.skeleton, {"contact": 100, "root": 2, "pos": 0.1})["total"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    for name, p in enc.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all() and p.grad.abs().sum() > 0, name
+    full = ModelConfig()
+    sk = model.skeleton
+    big = Encoder(full, topology_for(full, sk), 14, torch.zeros(512))
+    assert sum(p.numel() for p in big.parameters()) < 8.5e6
+
+
+def test_masks_hide_the_masked_frames(setup):
+    assert parse_mask("prefix:20") == ("prefix", 20, 20)
+    assert parse_mask("inbetween:8-12") == ("inbetween", 8, 12)
+    for bad in ("prefix", "prefix:0", "inbetween:40", "suffix:3"):
+        with pytest.raises(ValueError):
+            parse_mask(bad)
+    m = frame_mask("inbetween", torch.tensor([2, 5]), 16)
+    assert m.shape == (2, 16) and m[0].sum() == 4 and m[1, :5].all() and m[1, 11:].all() and not m[1, 5:11].any()
+    enc = build_encoder(setup["model"])
+    with torch.no_grad():
+        for p in enc.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    x = torch.randn(2, 24, 4, 64)
+    y = x.clone()
+    y[..., 20:] = torch.randn_like(y[..., 20:])
+    mask = frame_mask("prefix", 20, 64).expand(2, -1)
+    assert torch.allclose(enc(x, mask), enc(y, mask), atol=1e-6)
+    assert not torch.allclose(enc(x), enc(y), atol=1e-4)
+
+
+def test_training_resume_continues_exactly(setup, tmp_path):
+    full = small_enc_trainer(setup["gen"], setup["data"], tmp_path / "full", iters=4)
+    logs = [full.step() for _ in range(4)]
+    first = small_enc_trainer(setup["gen"], setup["data"], tmp_path / "split", iters=4)
+    first.step(), first.step()
+    first.save()
+    second = small_enc_trainer(setup["gen"], setup["data"], tmp_path / "split", resume=True, iters=4)
+    assert second.iteration == 2
+    for a in logs[2:]:
+        b = second.step()
+        for k in ("total", "rec", "pos", "contact"):
+            assert a[k] == pytest.approx(b[k], rel=1e-5, abs=1e-6), (k, a, b)
+
+
+def test_smoke_run_files_and_masked_training(setup, tmp_path):
+    run = setup["root"] / "enc"
+    assert (run / "checkpoint.safetensors").exists() and (run / "losses.png").exists()
+    assert list((run / "samples").glob("sheet_*.png"))
+    rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    assert any(r.get("kind") == "eval" and np.isfinite(r["test_mpjpe_cm"]) for r in rows)
+    for mask in ("prefix:20", "inbetween:6-10"):
+        tr = small_enc_trainer(setup["gen"], setup["data"], tmp_path / mask.replace(":", "_"), mask=mask, iters=2)
+        for _ in range(2):
+            logs = tr.step()
+        assert all(np.isfinite(v) for v in logs.values())
+        tr.save()
+        enc = load_encoder(tmp_path / mask.replace(":", "_") / "encoder.safetensors", setup["model"])
+        assert enc.cfg.mask == mask
+
+
+def test_mismatched_generator_is_refused(setup, tmp_path):
+    tr = Trainer(str(setup["data"]), str(tmp_path / "g2"), ModelConfig(**SMALL), TrainConfig(iters=0, device="cpu",
+                                                                                              seed=7), progress=False)
+    other = Model.load(tr.save())
+    with pytest.raises(CheckpointError, match="trained against generator"):
+        load_encoder(setup["enc"], other)
+    with pytest.raises(CheckpointError, match="not an encoder"):
+        load_encoder(setup["gen"], setup["model"])
+    from modi.checkpoint import export_generator
+
+    export_generator(setup["gen"], tmp_path / "fp16.safetensors")  # same weights, another file: accepted
+    assert load_encoder(setup["enc"], Model.load(tmp_path / "fp16.safetensors")).n_latent == 14
+
+
+def _cli(setup, *argv):
+    return main([*map(str, argv), "--gen", str(setup["gen"]), "--encoder", str(setup["enc"])])
+
+
+def test_applications_end_to_end(setup, tmp_path):
+    a, b = tmp_path / "a.bvh", tmp_path / "b.bvh"
+    a.write_text(walk_text(n_frames=96, seed=1))
+    b.write_text(walk_text(n_frames=96, seed=2, turn=0.5))
+    runs = {"invert": ["invert", a], "opt": ["invert", a, "--optimize", "3"],
+            "complete": ["complete", a, "--prefix", 20],
+            "inbetween": ["inbetween", a, "--keep", 10], "fuse": ["fuse", a, b, "--cut", 40],
+            "denoise": ["denoise", a, "--sigma", 0.1, "--input-out", tmp_path / "noisy.bvh"],
+            "edit": ["edit-spatial", a, "--joint", "UpperArm_R", "--frames", "30:60", "--png", tmp_path / "e.png"]}
+    for name, argv in runs.items():
+        out = tmp_path / f"{name}.bvh"
+        assert _cli(setup, *argv, "--out", out) == 0, name
+        data = read_bvh(out)
+        assert data.num_frames == 96 and np.isfinite(data.motion).all(), name
+    assert (tmp_path / "noisy.bvh").exists() and (tmp_path / "e.png").exists()
+    model = setup["model"]
+    enc = load_encoder(setup["enc"], model)
+    clip = apps.load_clip(a, model)
+    out = apps.complete(model, enc, clip, 20)
+    np.testing.assert_allclose(out.quats[:20], clip.quats[:20], atol=1e-6)
+    np.testing.assert_allclose(out.root_pos[:20], clip.root_pos[:20], atol=1e-6)
+    out = apps.inbetween(model, enc, clip, 10)
+    for sl in (slice(0, 10), slice(86, 96)):
+        np.testing.assert_allclose(np.abs((out.quats[sl] * clip.quats[sl]).sum(-1)), 1.0, atol=1e-6)
+        np.testing.assert_allclose(out.root_pos[sl], clip.root_pos[sl], atol=1e-4)
+
+
+def test_long_clip_high_frame_rate_and_foreign_skeleton(setup, tmp_path):
+    model = setup["model"]
+    enc = load_encoder(setup["enc"], model)
+    long = tmp_path / "long.bvh"
+    long.write_text(walk_text(n_frames=200, seed=3, turn=0.2))
+    clip = apps.load_clip(long, model)
+    for out in (apps.invert_clip(model, enc, clip), apps.complete(model, enc, clip, 30),
+                apps.inbetween(model, enc, clip, 12), apps.complete(model, enc, clip, 30, frames=260)):
+        assert out.num_frames in (200, 260) and np.isfinite(out.quats).all() and np.isfinite(out.root_pos).all()
+    fast = tmp_path / "fast.bvh"
+    fast.write_text(walk_text(n_frames=240, fps=120.0, seed=4))
+    assert _cli(setup, "invert", fast, "--out", tmp_path / "fast_out.bvh") == 0
+    data = read_bvh(tmp_path / "fast_out.bvh")
+    assert data.num_frames == 60 and abs(data.fps - 30.0) < 1e-6
+    short = tmp_path / "short.bvh"
+    short.write_text(walk_text(n_frames=40, seed=5))
+    assert _cli(setup, "complete", short, "--prefix", 10, "--out", tmp_path / "short_out.bvh") == 0
+    assert read_bvh(tmp_path / "short_out.bvh").num_frames == 40
+    foreign = tmp_path / "foreign.bvh"
+    foreign.write_text(walk_text(n_frames=80).replace("LowerArm_L", "ForeArm_L").replace("Toes_R", "ToeBase_R"))
+    with pytest.raises(SkeletonError, match="LowerArm_L.*Toes_R"):
+        apps.load_clip(foreign, model)
+    assert _cli(setup, "invert", foreign, "--out", tmp_path / "x.bvh") == 2
+
+
+def test_window_blending_is_exact_for_a_perfect_generator(setup, monkeypatch):
+    """With G(I(x)) = x, the windowed projection of a long clip and prefix completion return the input."""
+    model = setup["model"]
+    monkeypatch.setattr(apps, "_generate", lambda model, enc, w, masks=None, *a: np.asarray(w, np.float64))
+    clip = bvh_to_clip(walk_bvh(n_frames=170, seed=6, turn=0.3), model.skeleton)
+    rep = apps.to_rep(clip)
+    out = apps.project(model, None, rep)
+    np.testing.assert_allclose(np.abs((out[:21] * rep[:21]).sum(1)), 1.0, atol=1e-9)
+    np.testing.assert_allclose(out[21:], rep[21:], atol=1e-9)
+    wins = np.load(setup["data"])["train"][:4].astype(np.float64)
+    np.testing.assert_allclose(apps.complete_windows(model, None, wins, 20), wins, atol=1e-9)
+
+
+def test_prefix_seam_is_c1_continuous(setup, monkeypatch):
+    """A generator that gets the pose wrong by a constant rotation / height: after the seam
+    correction the frames after the cut continue the prefix without a velocity jump."""
+    from modi.inversion import joint_speed_stats
+    from modi.rotations import quat_mul
+
+    model = setup["model"]
+    j = model.skeleton.num_joints
+    tilt = np.array([np.cos(0.1), np.sin(0.1), 0.0, 0.0])  # ~11 degrees on every joint
+
+    def wrong(model, enc, w, masks=None, *a):
+        w = np.asarray(w, np.float64).copy()
+        q = np.moveaxis(w[:, :j], 2, -1)
+        w[:, :j] = np.moveaxis(quat_mul(np.broadcast_to(tilt, q.shape).copy(), q), -1, 2)
+        w[:, j, 1] += 5.0
+        return w
+
+    monkeypatch.setattr(apps, "_generate", wrong)
+    wins = np.load(setup["data"])["train"][:6].astype(np.float64)
+    out = apps.complete_windows(model, None, wins, 24)
+    np.testing.assert_allclose(out[..., :24], wins[..., :24])
+    _, jump_in = joint_speed_stats(torch.as_tensor(wins), model.skeleton)
+    _, jump_out = joint_speed_stats(torch.as_tensor(out), model.skeleton)
+    assert ((jump_out[:, 22:24] - jump_in[:, 22:24]).abs() < 1.0).all()  # cm/frame², the cut adds ~nothing
+    naive = np.concatenate([wins[..., :24], wrong(None, None, wins)[..., 24:]], -1)
+    _, jump_naive = joint_speed_stats(torch.as_tensor(naive), model.skeleton)
+    assert ((jump_naive[:, 22:24] - jump_in[:, 22:24]).abs().amax(-1) > 5.0).all()  # what it corrects
+    np.testing.assert_allclose(out[..., 40:], wrong(None, None, wins)[..., 40:], atol=1e-9)  # blend over
+
+
+def test_optimisation_batched_equals_single_and_eval(setup):
+    model = setup["model"]
+    ds_raw = np.load(setup["data"])["train"][:3]
+    torch.manual_seed(0)
+    both = optimize_wplus(model, torch.as_tensor(ds_raw), steps=4, batch=3)
+    one = optimize_wplus(model, torch.as_tensor(ds_raw[1:2]), steps=4, batch=1)
+    assert (both[1:2] - one).abs().max() < 0.02 < (both[0] - both[1]).abs().max()  # batching changes nothing
+    from modi.data import load_dataset
+
+    enc = load_encoder(setup["enc"], model)
+    res = eval_encoder(model, enc, load_dataset(setup["data"]), n=4, steps=(2, 3), progress=False)
+    for k in ("mpjpe_cm_encoder", "mpjpe_cm_opt2", "mpjpe_cm_opt3", "ms_per_clip_encoder", "ms_per_clip_opt3",
+              "rot_deg_encoder", "mpjpe_global_cm_encoder", "cut_jump_cm_max", "data_jump_cm_p99"):
+        assert np.isfinite(res[k]), k
+    assert invert(model, torch.as_tensor(ds_raw), enc).shape == (3, model.n_latent, 32)
