@@ -18,13 +18,12 @@ from __future__ import annotations
 import base64
 import json
 import math
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
+from modi.atomic import atomic_write_text
 from modi.errors import ModiError
 
 STATE_VERSION = 2  # 2: imported BVH, edit; version-1 files load with neither
@@ -353,18 +352,7 @@ def save_state(state: ExplorerState, path) -> Path:
     """Validate and write state as JSON atomically (temp file in the same folder + os.replace)."""
     validate(state)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(state.to_dict(), indent=1) + "\n"
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(path, json.dumps(state.to_dict(), indent=1) + "\n")
     return path
 
 

@@ -95,15 +95,19 @@ def optimizer_from_flat(opt: torch.optim.Optimizer, tensors: dict, info: dict, p
 
 def export_generator(src, dst, half: bool = True, extra_meta: dict | None = None) -> dict:
     """Write a small inference checkpoint: EMA generator weights (fp16 by default), w̄ and the
-    config/skeleton/statistics metadata; training state (D, optimisers, RNG) is dropped."""
+    config/skeleton/statistics metadata; training state (D, optimisers, RNG) is dropped.
+    An encoder file (``enc.*`` weights) is copied whole, in half precision when ``half``."""
     tensors, meta = load_checkpoint(src)
-    keep = {k: v for k, v in tensors.items() if k.startswith("g_ema.") or k == "w_avg"}
-    if not any(k.startswith("g_ema.") for k in keep):
-        raise CheckpointError(f"{src}: holds no generator (g_ema) weights")
+    if any(k.startswith("enc.") for k in tensors):
+        keep, out_meta = dict(tensors), dict(meta)
+    else:
+        keep = {k: v for k, v in tensors.items() if k.startswith("g_ema.") or k == "w_avg"}
+        if not keep:
+            raise CheckpointError(f"{src}: holds neither generator (g_ema) nor encoder (enc) weights")
+        out_meta = {k: meta[k] for k in ("config", "skeleton", "normalizer", "iteration", "elapsed_s", "data",
+                                         "n_latent", "train") if k in meta}
     if half:
         keep = {k: (v.half() if v.is_floating_point() and k != "w_avg" else v) for k, v in keep.items()}
-    out_meta = {k: meta[k] for k in ("config", "skeleton", "normalizer", "iteration", "elapsed_s", "data", "n_latent",
-                                     "train") if k in meta}
     out_meta["exported_from"] = str(src)
     out_meta["precision"] = "float16" if half else "float32"
     out_meta.update(extra_meta or {})

@@ -98,3 +98,20 @@ def test_real_first_dataset_prepares(bandai_dir, tmp_path):
     ds = load_dataset(out)
     assert "walk" in ds.content_names
     assert np.isfinite(ds.train).all()
+
+
+def test_atomic_writes_keep_normal_permissions(tmp_path):
+    import os
+    import stat
+
+    from modi.atomic import atomic_write_text
+
+    p = tmp_path / "x.txt"
+    atomic_write_text(p, "a")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~umask
+    os.chmod(p, 0o600)
+    atomic_write_text(p, "b")
+    assert stat.S_IMODE(p.stat().st_mode) == 0o600 and p.read_text() == "b"
+    assert [f.name for f in tmp_path.iterdir()] == ["x.txt"]

@@ -247,3 +247,14 @@ def test_optimisation_batched_equals_single_and_eval(setup):
               "rot_deg_encoder", "mpjpe_global_cm_encoder", "cut_jump_cm_max", "data_jump_cm_p99"):
         assert np.isfinite(res[k]), k
     assert invert(model, torch.as_tensor(ds_raw), enc).shape == (3, model.n_latent, 32)
+
+
+def test_half_precision_encoder_export_loads_and_agrees(setup, tmp_path):
+    from modi.checkpoint import export_generator
+
+    small = tmp_path / "enc16.safetensors"
+    export_generator(setup["enc"], small)
+    assert small.stat().st_size < setup["enc"].stat().st_size * 0.6
+    full, half = load_encoder(setup["enc"], setup["model"]), load_encoder(small, setup["model"])
+    for (name, a), (_, b) in zip(full.state_dict().items(), half.state_dict().items()):
+        assert torch.allclose(a.float(), b.float(), atol=2e-3, rtol=2e-3), name
