@@ -170,7 +170,9 @@ def test_without_an_encoder_optimisation_is_used(ctl, walk):
     settle(ctl)
     im = ctl.state.imported
     assert im.method == "optimisation" and im.window_start == 10, ctl.messages[-3:]
-    assert any("no encoder" in m for m in ctl.messages[-4:])
+    # the status says why no encoder was used: none found, or (with the shipped assets/encoder.safetensors
+    # present) none trained for this tiny generator
+    assert any("no encoder" in m or "no matching encoder" in m for m in ctl.messages[-4:])
     wp = decode_w(im.w).reshape(model.n_latent, model.latent_dim)
     assert np.isfinite(wp).all() and not np.allclose(wp, model.w_avg.numpy()[None])
 
