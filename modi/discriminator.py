@@ -72,13 +72,12 @@ class DiscriminatorBackbone(nn.Module):
         n = len(topology)
         self.from_motion = EntityLinear(cfg.features, chans[-1], topology[-1].n_entities, shared=shared)
         self.from_act = FusedLeakyReLU(chans[-1])
-        # channels into each level going down: out of the block into level l is chans[l] doubled
-        # for the coarse levels as in the reference (32 -> 64 -> 64 -> 128 -> 256).
-        outs = [chans[0]] + [chans[max(lv - 1, 0)] for lv in range(1, n)]
+        # the block from level lv down to lv-1 outputs the generator's width of level lv-1, as in
+        # the reference (32 -> 64 -> 64 -> 128 -> 256 with the default channels)
         self.blocks = nn.ModuleList()
         cin = chans[-1]
         for lv in range(n - 1, 0, -1):
-            cout = outs[lv]
+            cout = chans[lv - 1]
             self.blocks.append(ResBlock(cin, cout, topology[lv], topology[lv - 1].down, cfg.n_inplace,
                                         cfg.scaler, shared))
             cin = cout

@@ -71,6 +71,20 @@ def walk_text(**kw) -> str:
     return format_bvh(walk_bvh(**kw))
 
 
+def walk_dataset(root, n_clips: int, n_frames: int, turn_step: float = 0.0, prefix: str = "walk_"):
+    """Write ``n_clips`` synthetic walks (clip i: seed i, turn i * turn_step) under root/clips and
+    prepare them into root/<prefix>data.npz; returns that dataset path."""
+    from .data import prepare
+
+    src = root / "clips"
+    src.mkdir()
+    for i in range(n_clips):
+        (src / f"{prefix}{i}.bvh").write_text(walk_text(n_frames=n_frames, seed=i, turn=turn_step * i))
+    out = root / f"{prefix}data.npz"
+    prepare([str(src)], str(out), workers=1, progress=False)
+    return out
+
+
 def synthetic_dataset(n_clips: int = 8, n_frames: int = 160):
     """An in-memory :class:`modi.data.Dataset` of procedural walks (for benchmarks and demos)."""
     from .data import Dataset

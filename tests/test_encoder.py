@@ -8,7 +8,6 @@ import torch
 from modi import apps
 from modi.bvh import read_bvh
 from modi.cli import main
-from modi.data import prepare
 from modi.encoder import (Encoder, EncoderConfig, build_encoder, encoder_losses, frame_mask, invert, load_encoder,
                           parse_mask)
 from modi.errors import CheckpointError, SkeletonError
@@ -16,7 +15,7 @@ from modi.generator import ModelConfig
 from modi.inversion import eval_encoder, optimize_wplus
 from modi.model import Model, topology_for
 from modi.motion import bvh_to_clip
-from modi.synthetic import walk_bvh, walk_text
+from modi.synthetic import walk_bvh, walk_dataset, walk_text
 from modi.train import TrainConfig, Trainer
 from modi.train_encoder import EncoderTrainConfig, EncoderTrainer
 
@@ -27,12 +26,7 @@ SMALL = dict(width=0.25, latent_dim=32, n_mlp=2)
 def setup(tmp_path_factory):
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("enc")
-    src = root / "clips"
-    src.mkdir()
-    for i in range(6):
-        (src / f"walk_{i}.bvh").write_text(walk_text(n_frames=130, seed=i, turn=0.3 * i))
-    data = root / "tiny.npz"
-    prepare([str(src)], str(data), workers=1, progress=False)
+    data = walk_dataset(root, n_clips=6, n_frames=130, turn_step=0.3)
     tr = Trainer(str(data), str(root / "gen"), ModelConfig(**SMALL), TrainConfig(iters=0, device="cpu"), progress=False)
     gen = tr.save()
     enc_tr = small_enc_trainer(gen, data, root / "enc", iters=2)

@@ -11,17 +11,11 @@ from modi.model import Model
 
 @pytest.fixture(scope="module")
 def tiny_ckpt(tmp_path_factory):
+    from synth import walk_dataset
     from test_model import small_trainer
-    from modi.data import prepare
-    from synth import walk_text
 
     root = tmp_path_factory.mktemp("gen")
-    src = root / "clips"
-    src.mkdir()
-    for i in range(4):
-        (src / f"w{i}.bvh").write_text(walk_text(n_frames=100, seed=i))
-    prepare([str(src)], str(root / "d.npz"), workers=1, progress=False)
-    tr = small_trainer(root / "d.npz", root / "run", iters=1)
+    tr = small_trainer(walk_dataset(root, n_clips=4, n_frames=100, prefix="w"), root / "run", iters=1)
     tr.step()
     return tr.save()
 

@@ -2,7 +2,6 @@ import os
 import socket
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +16,7 @@ from modi.model import Model, topology_for
 from modi.nn.topology import skeleton_topology
 from modi.skeleton import Skeleton
 from modi.train import TrainConfig, Trainer
-from synth import walk_text
+from synth import walk_dataset, walk_text
 from test_skeleton import BANDAI_PARENTS
 
 SMALL = dict(width=0.25, latent_dim=32, n_mlp=2)
@@ -84,14 +83,7 @@ def test_ablation_variants_run(kw):
 
 @pytest.fixture(scope="module")
 def tiny_dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("tiny")
-    src = root / "clips"
-    src.mkdir()
-    for i in range(6):
-        (src / f"walk_{i}.bvh").write_text(walk_text(n_frames=130, seed=i, turn=0.3 * i))
-    out = root / "tiny.npz"
-    prepare([str(src)], str(out), workers=1, progress=False)
-    return out
+    return walk_dataset(tmp_path_factory.mktemp("tiny"), n_clips=6, n_frames=130, turn_step=0.3)
 
 
 def small_trainer(data, out, resume=False, **tc):
