@@ -21,3 +21,9 @@ def require_bandai():
 @pytest.fixture(scope="session")
 def bandai_dir():
     return require_bandai()
+
+
+@pytest.fixture(scope="session")
+def bandai_archive_2():
+    """The second Bandai-Namco dataset (a .tar.xz), or None when it is not beside the checkout."""
+    return BANDAI_2 if BANDAI_2.exists() else None

@@ -119,11 +119,9 @@ def test_normalizer_keeps_contacts_raw():
 
 
 @pytest.mark.realdata
-def test_round_trip_every_bandai_clip_within_1mm(bandai_dir):
+def test_round_trip_every_bandai_clip_within_1mm(bandai_dir, bandai_archive_2):
     """BVH -> representation -> BVH keeps FK joint positions within 1 mm on every clip (both datasets)."""
     import tarfile
-
-    from conftest import BANDAI_2
 
     files = sorted(bandai_dir.glob("*.bvh"))
     sk = Skeleton.from_bvh(read_bvh(files[0]))
@@ -132,8 +130,8 @@ def test_round_trip_every_bandai_clip_within_1mm(bandai_dir):
         data = read_bvh(f)
         worst = max(worst, max_fk_error(data, round_trip(data, sk)[1], sk))
         n += 1
-    if BANDAI_2.exists():
-        with tarfile.open(BANDAI_2) as tf:
+    if bandai_archive_2 is not None:
+        with tarfile.open(bandai_archive_2) as tf:
             for m in tf:
                 if m.isfile() and m.name.endswith(".bvh"):
                     data = read_bvh_bytes(tf.extractfile(m).read(), m.name)
