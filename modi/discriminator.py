@@ -110,7 +110,8 @@ class Discriminator(nn.Module):
         while b % g:
             g -= 1
         y = x.view(g, -1, e, c, t)
-        std = torch.sqrt(y.var(0, unbiased=False) + 1e-8).mean(dim=(1, 2, 3))  # (B/g,)
+        centred = y - y.mean(0)
+        std = torch.sqrt(centred.pow(2).mean(0) + 1e-8).mean(dim=(1, 2, 3))  # (B/g,)
         std = std.view(-1, 1, 1, 1).repeat(g, e, 1, t)
         return torch.cat([x, std], dim=2)
 

@@ -80,7 +80,7 @@ class PoolUp(nn.Module):
         self.conv = SkeletonConv(in_ch, out_ch, inplace_sources, 3, shared=shared)
 
     def forward(self, x, style=None, demodulate=True):
-        x = upsample_time(x[:, self.index])
+        x = upsample_time(x.index_select(1, self.index))
         return self.conv(x, style, demodulate)
 
 
@@ -101,7 +101,7 @@ class ToMotion(nn.Module):
     def forward(self, x, w, skip=None):
         out = self.conv(x, self.affine(w)) + self.bias
         if skip is not None:
-            out = out + upsample_time(skip[:, self.skip_index])
+            out = out + upsample_time(skip.index_select(1, self.skip_index))
         return out
 
 

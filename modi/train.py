@@ -152,10 +152,12 @@ class Trainer:
         self.G_ema = copy.deepcopy(self.G).eval().requires_grad_(False)
         g_ratio = self.tcfg.g_reg_every / (self.tcfg.g_reg_every + 1)
         d_ratio = self.tcfg.d_reg_every / (self.tcfg.d_reg_every + 1)
+        # foreach: multi-tensor ops, not a per-parameter Python loop (fused=True would be faster but does
+        # not bump the parameters' version counters, which the inference weight caches key on)
         self.opt_g = torch.optim.Adam(self.G.parameters(), lr=self.tcfg.g_lr * g_ratio,
-                                      betas=(0.0, 0.99 ** g_ratio))
+                                      betas=(0.0, 0.99 ** g_ratio), foreach=True)
         self.opt_d = torch.optim.Adam(self.D.parameters(), lr=self.tcfg.d_lr * d_ratio,
-                                      betas=(0.0, 0.99 ** d_ratio))
+                                      betas=(0.0, 0.99 ** d_ratio), foreach=True)
         self.mean_path = torch.zeros((), device=self.device)
         self.iteration = 0
         self.elapsed = 0.0
@@ -231,8 +233,7 @@ class Trainer:
         self.dist.average_grads(self.G)
         self.opt_g.step()
         with torch.no_grad():
-            for pe, p in zip(self.G_ema.parameters(), self.G.parameters()):
-                pe.lerp_(p, 1.0 - c.ema_decay)
+            torch._foreach_lerp_(list(self.G_ema.parameters()), list(self.G.parameters()), 1.0 - c.ema_decay)
         self.iteration += 1
         return logs
 

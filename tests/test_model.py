@@ -158,3 +158,15 @@ def test_two_process_data_parallel_smoke(tiny_dataset, tmp_path):
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-4000:]
     assert "x2" in res.stdout
     assert (tmp_path / "ddp" / "checkpoint.safetensors").exists()
+
+
+def test_inference_caches_see_every_optimiser_step(tiny_dataset, tmp_path):
+    """The no-grad weight caches key on parameter versions: after each optimiser step the cached
+    (no-grad) generator must equal an uncached (grad-mode) forward pass."""
+    tr = small_trainer(tiny_dataset, tmp_path / "run", iters=3)
+    w = tr.G.broadcast(tr.G.mapping(torch.randn(2, tr.G.cfg.latent_dim)).detach())
+    for _ in range(3):
+        tr.step()
+        with torch.no_grad():
+            cached = tr.G.synthesis(w)
+        assert torch.allclose(cached, tr.G.synthesis(w).detach(), atol=1e-6)

@@ -8,7 +8,7 @@ import torch.nn.functional as F
 
 from modi.hierarchy import build_hierarchy
 from modi.nn.layers import upsample_time
-from modi.nn.skeleton_conv import SkeletonConv, SkeletonUpConv
+from modi.nn.skeleton_conv import BMM_MAX_COLUMNS, SkeletonConv, SkeletonUpConv
 from modi.nn.topology import grid_topology, skeleton_topology
 from test_skeleton import BANDAI_PARENTS
 
@@ -85,8 +85,10 @@ def dense_up_forward(conv: SkeletonUpConv, x, style, demodulate=True):
     return torch.stack(out)
 
 
-@pytest.mark.parametrize("level,frames", [(4, 16), (4, 8), (2, 12), (0, 4)])  # grouped-conv and bmm paths
-def test_inplace_conv_matches_dense(level, frames):
+@pytest.mark.parametrize("level,frames,bmm", [(4, 64, False), (4, 8, True), (2, 48, False), (2, 12, True),
+                                              (0, 4, True)])
+def test_inplace_conv_matches_dense(level, frames, bmm):
+    assert (3 * frames <= BMM_MAX_COLUMNS) == bmm  # both code paths (im2col + bmm, grouped conv) covered
     torch.manual_seed(level)
     top = TOP[level]
     conv = SkeletonConv(5, 6, top.inplace, 3, 1)
@@ -102,8 +104,10 @@ def test_inplace_conv_matches_dense(level, frames):
         assert torch.allclose(a, b, atol=1e-9, rtol=1e-8)
 
 
-@pytest.mark.parametrize("kernel,frames", [(3, 16), (1, 16), (3, 32)])
-def test_down_conv_matches_dense(kernel, frames):
+@pytest.mark.parametrize("kernel,frames,bmm", [(3, 16, True), (1, 16, True), (3, 32, True), (3, 160, False),
+                                               (1, 160, False)])
+def test_down_conv_matches_dense(kernel, frames, bmm):
+    assert (2 * frames // 2 <= BMM_MAX_COLUMNS) == bmm
     torch.manual_seed(kernel)
     fine, coarse = TOP[4], TOP[3]
     conv = SkeletonConv(4, 7, coarse.down, kernel, stride=2)
@@ -130,6 +134,22 @@ def test_up_conv_matches_dense():
              for f in (conv(x, style), dense_up_forward(conv, x, style))]
     for a, b in zip(*grads):
         assert torch.allclose(a, b, atol=1e-9)
+
+
+@pytest.mark.parametrize("shared", [False, True])
+def test_inference_weight_cache_follows_weight_updates(shared):
+    """Without grad, derived weights are cached; an in-place optimiser-style update must refresh them."""
+    torch.manual_seed(5)
+    top = TOP[3]
+    conv = SkeletonConv(4, 4, top.inplace, 3, 1, shared=shared)
+    x, style = torch.randn(2, top.n_entities, 4, 8), torch.randn(2, 4)
+    with torch.no_grad():
+        first = conv(x, style)
+        assert torch.equal(first, conv(x, style))
+        conv.weight.mul_(0.5).add_(0.1)
+        updated = conv(x, style)
+    assert torch.allclose(updated, dense_forward(conv, x, style), atol=1e-10)
+    assert not torch.allclose(updated, first)
 
 
 def test_equalised_lr_counts_live_fan_in():

@@ -19,7 +19,7 @@ from torch import nn
 
 from .layers import blur_time
 
-BMM_MAX_FRAMES = 8  # below this output length the batched-matmul path beats mkldnn's grouped conv
+BMM_MAX_COLUMNS = 128  # batch x output frames up to which im2col + bmm beats mkldnn's grouped conv (2-core CPU)
 
 
 def _pairs(sources: list[list[int]]) -> tuple[list[int], list[int], list[int], list[int]]:
@@ -76,6 +76,8 @@ class SkeletonConv(nn.Module):
         self.register_buffer("pair_slot", torch.tensor(slots, dtype=torch.long), persistent=False)
         fan_in = in_ch * kernel * torch.tensor(counts, dtype=torch.float32)
         self.register_buffer("scale", fan_in.rsqrt(), persistent=False)
+        live = torch.tensor([max(1, sum(1 for v in src if v >= 0)) for src in sources], dtype=torch.float32)
+        self.register_buffer("entity_scale", (in_ch * kernel * live).rsqrt(), persistent=False)
         n_w = max(len(s) for s in sources) if shared else self.n_pairs
         self.weight = nn.Parameter(torch.randn(n_w, out_ch, in_ch, kernel))
         self.shared = shared
@@ -83,26 +85,35 @@ class SkeletonConv(nn.Module):
         self._cache_w2 = _WeightCache()
 
     def effective_weight(self) -> torch.Tensor:
-        """(P, C_out, C_in, k): one scaled kernel per live pair."""
-        def make():
-            w = self.weight[self.pair_slot] if self.shared else self.weight
-            return w * self.scale[:, None, None, None]
-        return self._cache_w.get(self.weight, make)
+        """(P, C_out, C_in, k): one scaled kernel per live pair (the reference form; ``forward``
+        convolves with the raw kernels and applies the per-entity scale to its smaller output)."""
+        return self.pair_weight() * self.scale[:, None, None, None]
+
+    def pair_weight(self) -> torch.Tensor:
+        """(P, C_out, C_in, k): the raw (unscaled) kernel of every live pair."""
+        if not self.shared:
+            return self.weight
+        return self._cache_w.get(self.weight, lambda: self.weight[self.pair_slot])
 
     def squared_weight(self, weight: torch.Tensor) -> torch.Tensor:
-        """(E_out, C_out, C_in): sum over pairs and taps of squared kernels (for demodulation)."""
+        """(E_out, C_out, C_in): sum over pairs and taps of squared raw kernels (for demodulation)."""
         def make():
             w2 = weight.pow(2).sum(dim=3)
             return w2.new_zeros(self.e_out, self.out_ch, self.in_ch).index_add_(0, self.pair_out, w2)
         return self._cache_w2.get(self.weight, make)
 
-    def demod(self, style: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-        """Demodulation factors (B, E_out, C_out) for style (B, C_in)."""
-        return torch.rsqrt(torch.einsum("eoi,bi->beo", self.squared_weight(weight), style.pow(2)) + 1e-8)
+    def output_gain(self, style: torch.Tensor | None, weight: torch.Tensor, demodulate: bool) -> torch.Tensor:
+        """Per-entity equalised-lr scale, times the demodulation factor when modulated:
+        (1, E_out, 1) or (B, E_out, C_out). Equal to demodulating the scaled kernels."""
+        scale = self.entity_scale.to(weight.dtype)[None, :, None]
+        if style is None or not demodulate:
+            return scale
+        q = torch.einsum("eoi,bi->beo", self.squared_weight(weight), style.pow(2))
+        return scale * torch.rsqrt(q * scale.pow(2) + 1e-8)
 
     def forward(self, x: torch.Tensor, style: torch.Tensor | None = None, demodulate: bool = True):
         b, _, c, t = x.shape
-        weight = self.effective_weight()
+        weight = self.pair_weight()
         if style is not None:
             x = x * style[:, None, :, None]
         if self.stride == 2:
@@ -111,22 +122,20 @@ class SkeletonConv(nn.Module):
         else:
             padding = self.kernel // 2
         t_out = (x.shape[-1] + 2 * padding - self.kernel) // self.stride + 1
-        if t_out <= BMM_MAX_FRAMES:
+        if b * t_out <= BMM_MAX_COLUMNS:
             y = self._pairs_bmm(x, weight, padding, t_out)
         else:  # long sequences: one grouped conv over all pairs (mkldnn is fastest there)
-            gathered = x[:, self.pair_in].reshape(b, self.n_pairs * c, x.shape[-1])
+            gathered = x.index_select(1, self.pair_in).reshape(b, self.n_pairs * c, x.shape[-1])
             w = weight.reshape(self.n_pairs * self.out_ch, c, self.kernel)
             y = F.conv1d(gathered, w, stride=self.stride, padding=padding, groups=self.n_pairs)
             y = y.view(b, self.n_pairs, self.out_ch, t_out)
         out = y.new_zeros(b, self.e_out, self.out_ch, y.shape[-1]).index_add_(1, self.pair_out, y)
-        if style is not None and demodulate:
-            out = out * self.demod(style, weight)[..., None]
-        return out
+        return out * self.output_gain(style, weight, demodulate)[..., None]
 
     def _pairs_bmm(self, x, weight, padding: int, t_out: int) -> torch.Tensor:
         """Short sequences (coarse levels): im2col per pair + one batched matmul -> (B, P, C_out, T)."""
         b, _, c, _ = x.shape
-        xp = x[:, self.pair_in]
+        xp = x.index_select(1, self.pair_in)
         if padding:
             xp = F.pad(xp, (padding, padding))
         cols = xp.unfold(-1, self.kernel, self.stride)  # (B, P, C, T_out, k)
@@ -155,25 +164,25 @@ class SkeletonUpConv(nn.Module):
         self._cache_w2 = _WeightCache()
 
     def effective_weight(self) -> torch.Tensor:
-        """(E_f, C_out, C_in, k)."""
-        return self._cache_w.get(self.weight, lambda: self.weight.expand(self.e_out, -1, -1, -1) * self.scale)
+        """(E_f, C_out, C_in, k) scaled kernels (the reference form; ``forward`` scales its output)."""
+        return self.weight.expand(self.e_out, -1, -1, -1) * self.scale
 
     def forward(self, x: torch.Tensor, style: torch.Tensor | None = None, demodulate: bool = True):
         b, _, c, t = x.shape
-        weight = self.effective_weight()
+        weight = self.weight.expand(self.e_out, -1, -1, -1)
         if style is not None:
             x = x * style[:, None, :, None]
-        gathered = x[:, self.index].reshape(b, self.e_out * c, t)
+        gathered = x.index_select(1, self.index).reshape(b, self.e_out * c, t)
         # conv_transpose1d weight layout: (in = E*C_in, out/groups = C_out, k)
         w = weight.transpose(1, 2).reshape(self.e_out * c, self.out_ch, self.kernel)
         out = F.conv_transpose1d(gathered, w, stride=2, groups=self.e_out)  # (B, E*C_out, 2T+1)
         out = out.view(b, self.e_out, self.out_ch, out.shape[-1])
         out = blur_time(out, (1, 1), gain=2.0)  # -> 2T
-        if style is not None and demodulate:
-            w2 = self._cache_w2.get(self.weight, lambda: weight.pow(2).sum(dim=3))  # (E, C_out, C_in)
-            d = torch.rsqrt(torch.einsum("eoi,bi->beo", w2, style.pow(2)) + 1e-8)
-            out = out * d[..., None]
-        return out
+        if style is None or not demodulate:
+            return out * self.scale
+        w2 = self._cache_w2.get(self.weight, lambda: self.weight.pow(2).sum(dim=3))  # (E or 1, C_out, C_in)
+        q = torch.einsum("eoi,bi->beo", w2, style.pow(2))
+        return out * (self.scale * torch.rsqrt(q * self.scale ** 2 + 1e-8))[..., None]
 
 
 class EntityLinear(nn.Module):
@@ -188,5 +197,4 @@ class EntityLinear(nn.Module):
     def forward(self, x: torch.Tensor, style: torch.Tensor | None = None):
         if style is not None:
             x = x * style[:, None, :, None]
-        w = self.weight.expand(self.n, -1, -1) * self.scale
-        return torch.einsum("eoi,beit->beot", w, x)
+        return torch.einsum("eoi,beit->beot", self.weight.expand(self.n, -1, -1), x) * self.scale
