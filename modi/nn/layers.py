@@ -49,10 +49,12 @@ class EqualLinear(nn.Module):
         self.activation = activation
 
     def forward(self, x):
+        # the runtime scale multiplies the (small) output, never the (large) weight matrix
+        y = F.linear(x, self.weight) * self.scale
         bias = self.bias * self.lr_mul if self.bias is not None else None
         if self.activation:
-            return fused_leaky_relu(F.linear(x, self.weight * self.scale), bias, channel_dim=-1)
-        return F.linear(x, self.weight * self.scale, bias)
+            return fused_leaky_relu(y, bias, channel_dim=-1)
+        return y + bias if bias is not None else y
 
 
 _FIR_CACHE: dict = {}
