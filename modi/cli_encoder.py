@@ -113,8 +113,9 @@ def cmd_eval_encoder(args) -> int:
     model, enc = _load(args)
     steps = tuple(int(s) for s in args.steps.split(",") if s.strip())
     refine = tuple(int(s) for s in args.refine.split(",") if s.strip())
+    official = tuple(int(s) for s in args.official_steps.split(",") if s.strip())
     res = eval_encoder(model, enc, load_dataset(args.data), n=args.n, steps=steps, batch=args.batch, refine=refine,
-                       continuity=not args.no_continuity, progress=not args.json)
+                       continuity=not args.no_continuity, progress=not args.json, official_steps=official)
     if args.json:
         print(json.dumps(res))
     else:
@@ -198,6 +199,9 @@ def register(sub) -> None:
     p.add_argument("--steps", default="100,1000", help="optimisation step counts to compare")
     p.add_argument("--batch", type=int, default=32, help="clips optimised together")
     p.add_argument("--refine", default="10", help="also: encoder + this many Adam steps (comma list; '' for none)")
+    p.add_argument("--official-steps", default="100",
+                   help="also: the official inverse_optim.py setup (randn init, constant lr 0.1) at these step "
+                        "counts ('' for none); ours starts at w-bar with a warm-up/cosine lr schedule")
     p.add_argument("--no-continuity", action="store_true", help="skip the prediction-from-prefix seam check")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_eval_encoder)

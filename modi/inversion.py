@@ -89,9 +89,11 @@ def joint_speed_stats(raw: torch.Tensor, skeleton) -> tuple[torch.Tensor, torch.
 
 
 def eval_encoder(model, encoder, dataset, n: int = 32, steps=(100, 1000), batch: int = 32, refine=(10,),
-                 continuity: bool = True, progress: bool = True) -> dict:
-    """Encoder vs optimisation (from w̄, ``steps``) and the hybrid encoder + ``refine`` Adam steps
-    on ``n`` test windows (evenly spaced over the test split)."""
+                 continuity: bool = True, progress: bool = True, official_steps=(100,)) -> dict:
+    """Encoder vs optimisation (ours: from w̄ with the projector's lr schedule, ``steps``), the
+    official inverse_optim.py setup (from randn, constant lr 0.1, ``official_steps``; keys
+    ``*_opt{s}_official``) and the hybrid encoder + ``refine`` Adam steps on ``n`` test windows
+    (evenly spaced over the test split)."""
     from .encoder import invert
 
     test = dataset.test if len(dataset.test) else dataset.train
@@ -125,6 +127,14 @@ def eval_encoder(model, encoder, dataset, n: int = 32, steps=(100, 1000), batch:
         raw = _synth(model, w, batch)
         res[f"ms_per_clip_opt{s}"] = round(1000 * (time.perf_counter() - t) / len(gt), 2)
         record(f"opt{s}", raw)
+    for s in official_steps:
+        g = torch.Generator().manual_seed(0)
+        init = torch.randn(len(gt), model.n_latent, model.G.cfg.latent_dim, generator=g)
+        t = time.perf_counter()
+        w = optimize_wplus(model, gt, steps=s, batch=batch, init=init, schedule=False, progress=progress)
+        raw = _synth(model, w, batch)
+        res[f"ms_per_clip_opt{s}_official"] = round(1000 * (time.perf_counter() - t) / len(gt), 2)
+        record(f"opt{s}_official", raw)
     for s in refine:
         t = time.perf_counter()
         w = optimize_wplus(model, gt, steps=s, batch=batch, init=invert(model, gt, encoder, batch=batch))

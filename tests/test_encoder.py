@@ -236,8 +236,10 @@ def test_optimisation_batched_equals_single_and_eval(setup):
     from modi.data import load_dataset
 
     enc = load_encoder(setup["enc"], model)
-    res = eval_encoder(model, enc, load_dataset(setup["data"]), n=4, steps=(2, 3), progress=False)
+    res = eval_encoder(model, enc, load_dataset(setup["data"]), n=4, steps=(2, 3), progress=False,
+                       official_steps=(2,))
     for k in ("mpjpe_cm_encoder", "mpjpe_cm_opt2", "mpjpe_cm_opt3", "ms_per_clip_encoder", "ms_per_clip_opt3",
+              "mpjpe_cm_opt2_official", "ms_per_clip_opt2_official",
               "rot_deg_encoder", "mpjpe_global_cm_encoder", "cut_jump_cm_max", "data_jump_cm_p99"):
         assert np.isfinite(res[k]), k
     assert invert(model, torch.as_tensor(ds_raw), enc).shape == (3, model.n_latent, 32)
