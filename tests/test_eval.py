@@ -124,6 +124,15 @@ def test_monotonic_fraction_definition():
     assert monotonic_fraction(s, 0.1) == 0.5 and monotonic_fraction(s, 0.0) == 0.25
 
 
+def test_monotonic_fraction_allows_a_fall_of_exactly_one_quantum():
+    """The grad score counts rising windows out of 14: a fall of one count (9/14 -> 8/14) is the
+    tolerance 1/14 itself, which floating point makes a hair larger; two counts still fail."""
+    one = np.array([[5, 6, 9, 8, 8, 9, 12]]) / 14
+    two = np.array([[2, 2, 4, 5, 3, 8, 8]]) / 14
+    assert monotonic_fraction(one, 1 / 14) == 1.0 and monotonic_fraction(one, 0.0) == 0.0
+    assert monotonic_fraction(two, 1 / 14) == 0.0
+
+
 def test_purity_and_nmi_on_constructed_labels():
     rng = np.random.default_rng(0)
     centres = rng.normal(0, 20, (4, 16))

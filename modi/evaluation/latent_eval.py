@@ -135,9 +135,11 @@ def edit_scores(model, w: torch.Tensor, direction: Direction, attr: str, radius:
 
 def monotonic_fraction(scores: np.ndarray, tol: float) -> float:
     """Fraction of rows (N, steps) that rise monotonically: no step falls by more than ``tol``
-    and the last score exceeds the first."""
+    and the last score exceeds the first. A fall of exactly ``tol`` is allowed whatever the
+    rounding (8/14 - 9/14 < -1/14 in floating point)."""
     s = np.asarray(scores, dtype=np.float64)
-    ok = (np.diff(s, axis=1) >= -tol).all(axis=1) & (s[:, -1] > s[:, 0])
+    slack = 1e-9 * max(1.0, float(np.abs(s).max(initial=0.0)))
+    ok = (np.diff(s, axis=1) >= -tol - slack).all(axis=1) & (s[:, -1] > s[:, 0] + slack)
     return float(ok.mean())
 
 
