@@ -190,8 +190,8 @@ class App:
 
     def _panels(self, lay: dict) -> None:
         imgui = self.imgui
-        from .widgets import (crowd, edit, files, help, imported, interpolation, map_panel, playback, status, style,
-                              truncation)
+        from .widgets import (browser, crowd, edit, files, help, imported, interpolation, map_panel, playback, status,
+                              style, truncation)
 
         fixed = imgui.WindowFlags_.no_move | imgui.WindowFlags_.no_resize | imgui.WindowFlags_.no_collapse
         h = lay["h"]
@@ -225,6 +225,7 @@ class App:
         status.draw(self.ui)
         imgui.end()
         help.draw(self.ui)
+        browser.draw(self.ui)
 
     def _draw_map_texture(self, side: int):
         import numpy as np

@@ -19,6 +19,10 @@ def handle_keys(app) -> None:
     if io.key_ctrl:
         if pressed(K.s, False):
             ctl.save_state(ui.paths["state"])
+        if pressed(K.o, False) and ui.browser is None and ui.native_dialog is None:
+            from .widgets.browser import open_chooser
+
+            open_chooser(ui, "import")
         return
     if pressed(K.escape, False):
         ui.show_help = False

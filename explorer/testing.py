@@ -15,6 +15,7 @@ in the next, up in the one after), exactly like a user.  A script is a JSON list
     {"help": true}                                            show / hide the help overlay
     {"drop": ["walk.bvh"]}                                    files dropped onto the window
     {"mouse": [x, y]}                                         move the mouse (e.g. off a tooltip)
+    {"click": "browse_import"}                                click the centre of a recorded widget
     {"open": "Edit (directions)", "close": ["Truncation"]}    open / close control panels
     {"wait": "import" | "idle", "timeout": 60}                 until the import / every job is done
 
@@ -37,6 +38,7 @@ class Runner:
         self.report: dict = {"steps": [], "errors": []}
         self._t0 = app.t_start
         self._marks: dict = {}
+        self._errors_seen: list = []  # every error shown, also those the user dismissed since
         app.hooks.append(self._watch)
 
     def _watch(self, app) -> None:  # runs every frame
@@ -49,6 +51,9 @@ class Runner:
                 self._marks.setdefault("map_final_s", now)
         if ctl.motion is not None:
             self._marks.setdefault("first_motion_s", now)
+        for e in ctl.errors:
+            if not any(e is seen for seen in self._errors_seen):
+                self._errors_seen.append(e)
 
     def frames(self, n: int) -> list[float]:
         return [self.app.frame() for _ in range(int(n))]
@@ -112,6 +117,19 @@ class Runner:
                 "max_ms": float(t.max() * 1000), "fps_mean": float(1 / t.mean()),
                 "motions_shown_during_drag": len(versions)}
 
+    def click_widget(self, name: str) -> None:
+        """Press and release the left button at the centre of a widget recorded this frame."""
+        io = imgui.get_io()
+        if name not in self.app.ui.rects:
+            raise KeyError(f"no widget {name!r} on screen (recorded: {sorted(self.app.ui.rects)})")
+        x0, y0, x1, y1 = self.app.ui.rects[name]
+        io.add_mouse_pos_event((x0 + x1) / 2, (y0 + y1) / 2)
+        self.app.frame()
+        io.add_mouse_button_event(0, True)
+        self.app.frame()
+        io.add_mouse_button_event(0, False)
+        self.frames(2)
+
     def key(self, name: str) -> None:
         io, k = imgui.get_io(), getattr(imgui.Key, name)
         io.add_key_event(k, True)
@@ -148,6 +166,8 @@ class Runner:
             self.app.frame()
         elif "ctl" in s:
             getattr(self.app.ctl, s["ctl"])(*s.get("args", []), **s.get("kwargs", {}))
+        elif "click" in s:
+            self.click_widget(s["click"])
         elif "mouse" in s:
             imgui.get_io().add_mouse_pos_event(float(s["mouse"][0]), float(s["mouse"][1]))
             self.app.frame()
@@ -178,7 +198,7 @@ class Runner:
         r["map_stage"], r["map_method"] = ctl.map_stage, ctl.map.method if ctl.map is not None else None
         r["map_from_cache"] = ctl.map_from_cache
         r["roles"] = list(ctl.motion.roles) if ctl.motion is not None else []
-        r["errors"] += list(ctl.errors)
+        r["errors"] += self._errors_seen
         r["messages"] = ctl.messages[-20:]
         r["window_size"] = list(self.app.glfw.get_window_size(self.app.window))
         r["rects"] = {k: list(v) for k, v in self.app.ui.rects.items()}

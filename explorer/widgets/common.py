@@ -32,6 +32,9 @@ class UI:
     import_start: int | None = None  # the window-start slider while it is dragged
     header_open: dict = field(default_factory=dict)  # panel title -> open/close it on the next frame
     dir_n: int = 2000  # samples for computing directions
+    browser: object | None = None  # explorer.file_browser.FileBrowser while the built-in chooser is open
+    browser_just_opened: bool = False
+    native_dialog: object | None = None  # explorer.file_browser.NativeDialog while one is pending
 
 
 def record(ui: UI, name: str) -> None:

@@ -1,15 +1,21 @@
-"""Checkpoint, BVH import, state save/load, BVH / video / screenshot export (file names typed in)."""
+"""Checkpoint, BVH import, state save/load, BVH / video / screenshot export: paths typed in or chosen
+with the "..." file dialog (which acts at once: choosing a BVH imports it, a save name saves)."""
 
 from __future__ import annotations
 
 from imgui_bundle import imgui
 
+from .browser import browse_button
 from .common import UI, dim, record, tip
 
 
-def _path(ui: UI, key: str, label: str) -> None:
-    imgui.set_next_item_width(-ui.font_px * 5.5)
+def _path(ui: UI, key: str, label: str, browse: str | None = None) -> None:
+    """A path field, its "..." chooser (``browse``: the chooser's purpose, default ``key``), then
+    the caller's button on the same line."""
+    imgui.set_next_item_width(-ui.font_px * 7.5)
     _, ui.paths[key] = imgui.input_text(f"##{key}", ui.paths[key])
+    imgui.same_line()
+    browse_button(ui, browse or key)
     imgui.same_line()
 
 
@@ -27,10 +33,15 @@ def draw(ui: UI) -> None:
         ui.header_open["Imported BVH"] = True
     record(ui, "import_open")
     tip("Read a BVH (joints matched to the model by name, resampled to 30 fps), encode 64 frames into W+ "
-        "and show the reconstruction beside the original. You can also drop a .bvh onto the window.")
-    imgui.set_next_item_width(-ui.font_px * 5.5)
-    _, ctl.encoder_path = imgui.input_text_with_hint("encoder", "auto (beside the checkpoint, assets/)",
+        "and show the reconstruction beside the original. \"...\" (Ctrl+O) opens a file dialog; you can "
+        "also drop a .bvh onto the window.")
+    imgui.set_next_item_width(-ui.font_px * 7.5)
+    _, ctl.encoder_path = imgui.input_text_with_hint("##encoder", "auto (beside the checkpoint, assets/)",
                                                      ctl.encoder_path)
+    imgui.same_line()
+    browse_button(ui, "encoder")
+    imgui.same_line()
+    imgui.text("encoder")
     tip("Encoder checkpoint (modi train-encoder). Empty: encoder.safetensors beside the checkpoint, "
         "$MODI_ENCODER or assets/encoder.safetensors; without one, optimisation-based inversion.")
     methods = ctl.IMPORT_METHODS
@@ -48,10 +59,13 @@ def draw(ui: UI) -> None:
     _path(ui, "state", "state")
     if imgui.button("Save"):
         ctl.save_state(ui.paths["state"])
-    tip("Save everything on screen as JSON (Ctrl+S). modi-explorer --headless --state FILE renders it.")
+    tip("Save everything on screen as JSON (Ctrl+S); \"...\" chooses where. "
+        "modi-explorer --headless --state FILE renders it.")
     imgui.same_line()
     if imgui.button("Load"):
         ctl.load_state(ui.paths["state"])
+    imgui.same_line()
+    browse_button(ui, "state_load")
     imgui.separator_text("export")
     _path(ui, "bvh", "bvh")
     if imgui.button("BVH"):

@@ -21,6 +21,7 @@ SHORTCUTS = (
     ("N", "next sample of the playing cluster"),
     ("P", "screenshot of the window"),
     ("Ctrl+S", "save the state (file name in Files)"),
+    ("Ctrl+O", "import a BVH (file dialog)"),
     ("H / Esc", "show / hide this help"),
     ("Left drag", "orbit the camera"),
     ("Right drag, Shift+Left drag", "pan"),

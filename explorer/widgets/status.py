@@ -6,7 +6,7 @@ import time
 
 from imgui_bundle import imgui
 
-from .common import UI
+from .common import UI, record
 
 SPIN = "|/-\\"
 
@@ -41,7 +41,9 @@ def _errors(ui: UI) -> None:
     if opened:
         for e in ctl.errors[-6:]:
             imgui.text_wrapped(e)
-        if imgui.button("OK", imgui.ImVec2(ui.font_px * 6, 0)) or imgui.is_key_pressed(imgui.Key.enter):
+        ok = imgui.button("OK", imgui.ImVec2(ui.font_px * 6, 0))
+        record(ui, "error_ok")
+        if ok or imgui.is_key_pressed(imgui.Key.enter):
             ctl.errors.clear()
             imgui.close_current_popup()
         imgui.end_popup()

@@ -88,8 +88,9 @@ def test_window_drop_a_bvh_and_edit(tiny_ckpt, tiny_encoder, tmp_path, xvfb_disp
     from modi.synthetic import walk_text
 
     ckpt = shutil.copy(tiny_ckpt, tmp_path / "tiny.safetensors")  # its directions are written beside it
-    walk, foreign = tmp_path / "walk.bvh", tmp_path / "foreign.bvh"
+    walk, foreign, walk2 = tmp_path / "walk.bvh", tmp_path / "foreign.bvh", tmp_path / "walk2.bvh"
     walk.write_text(walk_text(n_frames=90, seed=2))
+    walk2.write_text(walk_text(n_frames=80, seed=4))
     foreign.write_text(walk_text(n_frames=70).replace("LowerArm_L", "ForeArm_L"))
     st = ExplorerState()
     st.map.n, st.map.method, st.map.k = 128, "pca", 4
@@ -107,9 +108,15 @@ def test_window_drop_a_bvh_and_edit(tiny_ckpt, tiny_encoder, tmp_path, xvfb_disp
         {"ctl": "set_edit_step", "args": ["root_speed", 0.5]}, {"ctl": "select_direction", "args": ["root_speed"]},
         {"wait": "idle", "timeout": 60}, {"frames": 3},
         {"screenshot": str(shots["edit"])}, {"save_state": str(tmp_path / "end.json")},
+        # the "..." file dialog: the built-in browser opens in the dropped file's folder (no native
+        # backend under Xvfb here); choose walk2.bvh and Open imports it
+        {"click": "error_ok"}, {"open": ["Files & export"], "close": ["Edit (directions)"]}, {"frames": 2},
+        {"click": "browse_import"}, {"frames": 3}, {"screenshot": str(tmp_path / "browser.png")},
+        {"click": "browser_entry_walk2.bvh"}, {"click": "browser_ok"}, {"wait": "import", "timeout": 60},
+        {"save_state": str(tmp_path / "end2.json")},
     ]
     (tmp_path / "script.json").write_text(json.dumps(script))
-    env = dict(os.environ, DISPLAY=xvfb_display, MODI_EXPLORER_CACHE=str(tmp_path / "cache"))
+    env = dict(os.environ, DISPLAY=xvfb_display, MODI_EXPLORER_CACHE=str(tmp_path / "cache"), MODI_NO_NATIVE_DIALOG="1")
     res = subprocess.run([sys.executable, "-m", "explorer.app", "--ckpt", str(ckpt), "--state", str(tmp_path / "start.json"),
                           "--size", "1024x640", "--test-script", str(tmp_path / "script.json"), "--test-report",
                           str(tmp_path / "report.json")], capture_output=True, text=True, cwd=REPO, timeout=240, env=env)
@@ -120,6 +127,9 @@ def test_window_drop_a_bvh_and_edit(tiny_ckpt, tiny_encoder, tmp_path, xvfb_disp
     end = json.loads((tmp_path / "end.json").read_text())
     assert end["imported"]["path"] == str(walk.resolve()) and end["imported"]["method"] == "encoder"
     assert end["edit"]["steps"] == {"root_speed": 0.5} and "edit_curve" in rep["rects"]
+    assert "browser_entry_foreign.bvh" in rep["rects"] and "browser_entry_start.json" not in rep["rects"]
+    end2 = json.loads((tmp_path / "end2.json").read_text())
+    assert end2["imported"]["path"] == str(walk2.resolve()), "choosing a file in the browser imports it"
     img = np.asarray(Image.open(shots["side"]).convert("RGB")).astype(int)
     x0, y0, x1, y1 = (int(v) for v in rep["rects"]["view"])
     view = img[y0:y1, x0:x1]
