@@ -74,8 +74,6 @@ class SkeletonConv(nn.Module):
         self.register_buffer("pair_out", torch.tensor(outs, dtype=torch.long), persistent=False)
         self.register_buffer("pair_in", torch.tensor(ins, dtype=torch.long), persistent=False)
         self.register_buffer("pair_slot", torch.tensor(slots, dtype=torch.long), persistent=False)
-        fan_in = in_ch * kernel * torch.tensor(counts, dtype=torch.float32)
-        self.register_buffer("scale", fan_in.rsqrt(), persistent=False)
         live = torch.tensor([max(1, sum(1 for v in src if v >= 0)) for src in sources], dtype=torch.float32)
         self.register_buffer("entity_scale", (in_ch * kernel * live).rsqrt(), persistent=False)
         n_w = max(len(s) for s in sources) if shared else self.n_pairs
@@ -83,6 +81,11 @@ class SkeletonConv(nn.Module):
         self.shared = shared
         self._cache_w = _WeightCache()
         self._cache_w2 = _WeightCache()
+
+    @property
+    def scale(self) -> torch.Tensor:
+        """(P,) equalised-lr scale of every pair: 1 / sqrt(live fan-in of its output entity)."""
+        return self.entity_scale[self.pair_out]
 
     def effective_weight(self) -> torch.Tensor:
         """(P, C_out, C_in, k): one scaled kernel per live pair (the reference form; ``forward``
@@ -159,7 +162,6 @@ class SkeletonUpConv(nn.Module):
         self.scale = 1.0 / math.sqrt(in_ch * kernel)
         n_w = 1 if shared else self.e_out
         self.weight = nn.Parameter(torch.randn(n_w, out_ch, in_ch, kernel))
-
         self._cache_w = _WeightCache()
         self._cache_w2 = _WeightCache()
 
@@ -169,12 +171,12 @@ class SkeletonUpConv(nn.Module):
 
     def forward(self, x: torch.Tensor, style: torch.Tensor | None = None, demodulate: bool = True):
         b, _, c, t = x.shape
-        weight = self.weight.expand(self.e_out, -1, -1, -1)
         if style is not None:
             x = x * style[:, None, :, None]
         gathered = x.index_select(1, self.index).reshape(b, self.e_out * c, t)
-        # conv_transpose1d weight layout: (in = E*C_in, out/groups = C_out, k)
-        w = weight.transpose(1, 2).reshape(self.e_out * c, self.out_ch, self.kernel)
+        # conv_transpose1d weight layout: (in = E*C_in, out/groups = C_out, k); cached without grad
+        w = self._cache_w.get(self.weight, lambda: self.weight.expand(self.e_out, -1, -1, -1).transpose(1, 2)
+                              .reshape(self.e_out * c, self.out_ch, self.kernel))
         out = F.conv_transpose1d(gathered, w, stride=2, groups=self.e_out)  # (B, E*C_out, 2T+1)
         out = out.view(b, self.e_out, self.out_ch, out.shape[-1])
         out = blur_time(out, (1, 1), gain=2.0)  # -> 2T
