@@ -178,7 +178,8 @@ def register(sub) -> None:
                    help="total wall-time budget across resumes, default 30; the LR schedule follows it "
                         "(0: none, iterations only, exactly reproducible)")
     p.add_argument("--resume", action="store_true", help="continue exactly from RUN/checkpoint.safetensors")
-    p.add_argument("--init", default=None, help="start from this encoder (same generator), e.g. to fine-tune a mask")
+    p.add_argument("--init", default=None, help="start from this encoder's weights (e.g. fine-tune it for a mask, or for a "
+                        "retrained generator of the same shape); it is then trained for --gen")
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--lr", type=float, default=0.002)
     p.add_argument("--level", type=int, default=1, help="backbone level feeding the head (0 = coarsest)")

@@ -164,12 +164,14 @@ def save_encoder(path, enc: Encoder, model, extra_tensors: dict | None = None, e
     save_checkpoint(path, tensors, {**encoder_meta(enc, model), **(extra_meta or {})})
 
 
-def load_encoder(path, model) -> Encoder:
-    """Load an encoder checkpoint for ``model`` (CheckpointError if it belongs to another generator)."""
+def load_encoder(path, model, any_generator: bool = False) -> Encoder:
+    """Load an encoder checkpoint for ``model`` (CheckpointError if it belongs to another generator,
+    unless ``any_generator``: starting weights for training against a generator of the same shape)."""
     tensors, meta = load_checkpoint(path, model.device)
     if meta.get("format") != ENCODER_FORMAT:
         raise CheckpointError(f"{path}: not an encoder checkpoint (a generator? use it as --gen)")
-    check_generator(meta, model, path)
+    if not any_generator:
+        check_generator(meta, model, path)
     enc = build_encoder(model, EncoderConfig.from_dict(meta["encoder"]))
     try:
         enc.load_state_dict(unprefixed(tensors, "enc"))

@@ -99,10 +99,10 @@ class EncoderTrainer:
         self.iteration, self.elapsed = 0, 0.0
         if state is not None:
             self._restore(*state)
-        elif init:  # start from another encoder of this generator (e.g. fine-tune a plain one for a mask)
-            from .encoder import load_encoder
+        elif init:  # start from another encoder's weights: fine-tune a plain one for a mask, or one
+            from .encoder import load_encoder  # trained for an earlier generator of the same shape
 
-            self.enc.load_state_dict(load_encoder(init, self.model).state_dict())
+            self.enc.load_state_dict(load_encoder(init, self.model, any_generator=True).state_dict())
 
     # --- one iteration ---------------------------------------------------------------------------
     def lr_at(self) -> float:

@@ -125,6 +125,16 @@ def test_mismatched_generator_is_refused(setup, tmp_path):
 
     export_generator(setup["gen"], tmp_path / "fp16.safetensors")  # same weights, another file: accepted
     assert load_encoder(setup["enc"], Model.load(tmp_path / "fp16.safetensors")).n_latent == 14
+    # ... but its weights may start the training of an encoder for the other generator
+    cfg = EncoderTrainConfig(batch=4, iters=1, ckpt_every=1000, eval_every=1000, sample_every=1000, log_every=1,
+                             n_eval=4, device="cpu", minutes=None)
+    tr2 = EncoderTrainer(other, str(setup["data"]), str(tmp_path / "enc2"), EncoderConfig(), cfg, progress=False,
+                         init=str(setup["enc"]))
+    start = load_encoder(setup["enc"], setup["model"])
+    for (name, a), (_, b) in zip(start.state_dict().items(), tr2.enc.state_dict().items()):
+        assert torch.equal(a, b), name
+    tr2.run()
+    assert load_encoder(tmp_path / "enc2" / "encoder.safetensors", other).n_latent == 14  # now it belongs to `other`
 
 
 def _cli(setup, *argv):
