@@ -18,7 +18,7 @@ def cmd_train(args) -> int:
     tcfg = TrainConfig(batch=args.batch, iters=args.iters, device=args.device, seed=args.seed,
                        ckpt_every=args.ckpt_every, sample_every=args.sample_every, minutes=args.minutes,
                        log_every=args.log_every, foot_weight=args.foot_weight, foot_start=args.foot_start,
-                       foot_ramp=args.foot_ramp)
+                       foot_ramp=args.foot_ramp, d_contacts=args.d_contacts)
     trainer = Trainer(args.data, args.out, mcfg, tcfg, resume=args.resume, progress=not args.quiet)
     if trainer.dist.main:
         print(f"training on {trainer.device} x{trainer.dist.world}: {len(trainer.data)} windows, "
@@ -90,6 +90,8 @@ def register(sub) -> None:
     p.add_argument("--inplace", type=int, default=2, help="in-place convs per level (ablation: 1)")
     p.add_argument("--width", type=float, default=1.0, help="channel width multiplier")
     p.add_argument("--n-mlp", type=int, default=8, help="mapping network depth")
+    p.add_argument("--d-contacts", choices=("raw", "prob"), default="raw",
+                   help="what D sees of the contact channels: raw values, or σ(12(c-0.5)) for real and fake")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)

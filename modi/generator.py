@@ -108,7 +108,10 @@ class ToMotion(nn.Module):
 class Generator(nn.Module):
     """W+ (B, n_latent, D) -> motion (B, E, K, T) in normalised space (finest level)."""
 
-    def __init__(self, cfg: ModelConfig, topology: list[LevelTopology]):
+    def __init__(self, cfg: ModelConfig, topology: list[LevelTopology], live_features=None):
+        """live_features: optional (E, K) bool of the representation's used features; the others
+        are output as exact zeros (normalised), so the discriminator cannot tell real from fake by
+        channels that are constant in the data."""
         super().__init__()
         self.cfg = cfg
         chans = cfg.level_channels()
@@ -137,6 +140,14 @@ class Generator(nn.Module):
                 for _ in range(cfg.n_inplace)]))
             self.to_motion.append(ToMotion(cout, cfg.features, d, top.n_entities, top.parent_of, shared))
         self.n_latent = 2 + (n_levels - 1) * (1 + cfg.n_inplace)
+        if live_features is None:
+            self.output_mask = None
+        else:
+            mask = torch.as_tensor(live_features, dtype=torch.float32)
+            if tuple(mask.shape) != (topology[-1].n_entities, cfg.features):
+                raise ValueError(f"live_features {tuple(mask.shape)} does not match the output "
+                                 f"({topology[-1].n_entities}, {cfg.features})")
+            self.register_buffer("output_mask", mask[:, :, None], persistent=False)
 
     # --- latents -----------------------------------------------------------------------------
     def mapping(self, z: torch.Tensor) -> torch.Tensor:
@@ -185,6 +196,8 @@ class Generator(nn.Module):
             slot += 1 + len(convs)
             motion = tom(x, wplus[:, slot], skip=motion)
             outs.append(motion)
+        if self.output_mask is not None:
+            motion = motion * self.output_mask
         return (motion, outs) if return_levels else motion
 
     def forward(self, z_or_w: torch.Tensor, input_space: str = "z", truncation: float = 1.0,

@@ -17,7 +17,7 @@ from .errors import CheckpointError
 from .generator import Generator, ModelConfig
 from .hierarchy import build_hierarchy
 from .losses import contact_probability
-from .motion import Clip, clip_fk, clip_to_bvh, split_representation
+from .motion import Clip, clip_fk, clip_to_bvh, live_feature_mask, split_representation
 from .nn.topology import grid_topology, skeleton_topology
 from .normalization import Normalizer
 from .skeleton import Skeleton
@@ -29,7 +29,7 @@ def topology_for(cfg: ModelConfig, skeleton: Skeleton):
 
 
 def build_generator(cfg: ModelConfig, skeleton: Skeleton) -> Generator:
-    return Generator(cfg, topology_for(cfg, skeleton))
+    return Generator(cfg, topology_for(cfg, skeleton), live_features=live_feature_mask(skeleton.num_joints))
 
 
 def z_from_seeds(seeds, dim: int) -> torch.Tensor:

@@ -131,6 +131,15 @@ def clip_to_representation(clip: Clip) -> np.ndarray:
     return rep.astype(np.float32)
 
 
+def live_feature_mask(n_joints: int) -> np.ndarray:
+    """(E, K) bool: the features the representation uses. The root entity's 4th feature and the
+    contact entities' features 1-3 are always 0 (``clip_to_representation``)."""
+    live = np.ones((n_joints + 3, K), dtype=bool)
+    live[n_joints, 3] = False
+    live[n_joints + 1:, 1:] = False
+    return live
+
+
 def split_representation(rep: torch.Tensor, n_joints: int):
     """(..., E, 4, T) un-normalised -> quats (..., T, J, 4) unit, root_pos (..., T, 3), contacts (..., T, 2).
 

@@ -24,7 +24,8 @@ from .data import Dataset, load_dataset
 from .discriminator import Discriminator
 from .errors import CheckpointError
 from .generator import Generator, ModelConfig
-from .losses import d_logistic, foot_losses, foot_skate_per_sample, g_nonsaturating, path_length_penalty, r1_penalty
+from .losses import (CONTACT_SHARPNESS, d_logistic, foot_losses, foot_skate_per_sample, g_nonsaturating,
+                     path_length_penalty, r1_penalty)
 from .model import Model, topology_for
 from .motion import clip_to_bvh
 
@@ -43,6 +44,8 @@ class TrainConfig:
     mixing: float = 0.9
     foot_weight: float = 1.0
     encourage_weight: float = 0.01
+    d_contacts: str = "raw"        # "prob": D sees σ(12(c − 0.5)) of real and fake contacts, not the
+                                   # raw channel (real ones are exactly 0/1, a tell G cannot match)
     foot_start: int = 0            # foot losses off before this iteration ...
     foot_ramp: int = 0             # ... then ramped linearly to full weight over this many
     ema_decay: float = 0.5 ** (32 / 10_000)
@@ -194,13 +197,13 @@ class Trainer:
         real = self._real_batch()
         with torch.no_grad():
             fake = self.G.synthesis(self._latents(c.batch)[0])
-        d_loss = d_logistic(self.D(real), self.D(fake))
+        d_loss = d_logistic(self._disc(real), self._disc(fake))
         self.opt_d.zero_grad(set_to_none=True)
         d_loss.backward()
         logs["d"] = float(d_loss.detach())
         if it % c.d_reg_every == 0:
             real_r = real.detach().requires_grad_(True)
-            real_logits = self.D(real_r)
+            real_logits = self._disc(real_r)
             r1 = r1_penalty(real_logits, real_r)
             (c.r1 / 2 * r1 * c.d_reg_every + 0 * real_logits[0]).backward()
             logs["r1"] = float(r1.detach())
@@ -210,7 +213,7 @@ class Trainer:
         self.G.requires_grad_(True)
         self.D.requires_grad_(False)
         fake = self.G.synthesis(self._latents(c.batch)[0])
-        g_loss = g_nonsaturating(self.D(fake))
+        g_loss = g_nonsaturating(self._disc(fake))
         total = g_loss
         ramp = self.foot_ramp()
         if ramp > 0:
@@ -236,6 +239,14 @@ class Trainer:
             torch._foreach_lerp_(list(self.G_ema.parameters()), list(self.G.parameters()), 1.0 - c.ema_decay)
         self.iteration += 1
         return logs
+
+    def _disc(self, motion: torch.Tensor) -> torch.Tensor:
+        """D's logits for normalised motion (B, E, K, T), contacts shown as ``d_contacts`` says."""
+        if self.tcfg.d_contacts == "prob":
+            j = self.skeleton.num_joints
+            motion = motion.clone()
+            motion[:, j + 1:j + 3, 0] = torch.sigmoid(CONTACT_SHARPNESS * (motion[:, j + 1:j + 3, 0] - 0.5))
+        return self.D(motion)
 
     def foot_ramp(self) -> float:
         """Weight multiplier of the foot losses at this iteration (1 = the paper's weights)."""

@@ -170,3 +170,42 @@ def test_inference_caches_see_every_optimiser_step(tiny_dataset, tmp_path):
         with torch.no_grad():
             cached = tr.G.synthesis(w)
         assert torch.allclose(cached, tr.G.synthesis(w).detach(), atol=1e-6)
+
+
+def test_generator_outputs_exact_zeros_where_the_representation_is_always_zero(tiny_dataset):
+    """Channels that are constant 0 in every real motion (root feature 4, contact features 2-4)
+    come out of the generator as exact zeros, so the discriminator cannot use them as a tell."""
+    from modi.data import load_dataset
+    from modi.motion import live_feature_mask
+
+    ds = load_dataset(tiny_dataset)
+    live = live_feature_mask(ds.skeleton.num_joints)
+    real = ds.normalizer.normalize(torch.as_tensor(ds.train[:8]).float())
+    assert (real[:, ~torch.as_tensor(live)] == 0).all(), "the data really has them at 0"
+    assert (real[:, torch.as_tensor(live)].std() > 0.1)
+    torch.manual_seed(0)
+    from modi.model import build_generator
+
+    G = build_generator(ModelConfig(**SMALL), ds.skeleton)
+    fake = G(torch.randn(4, 32))
+    assert (fake[:, ~torch.as_tensor(live)] == 0).all() and (fake[:, torch.as_tensor(live)] != 0).all()
+    with pytest.raises(ValueError, match="live_features"):
+        Generator(ModelConfig(**SMALL), TOP, live_features=np.ones((5, 4), bool))
+
+
+def test_discriminator_can_see_contact_probabilities(tiny_dataset, tmp_path):
+    """--d-contacts prob: D reads σ(12(c - 0.5)) of the contact channels (real and fake alike); the
+    other channels are untouched, training runs and the option survives a resume."""
+    from modi.losses import CONTACT_SHARPNESS
+
+    tr = small_trainer(tiny_dataset, tmp_path / "run", iters=2, d_contacts="prob")
+    j = tr.skeleton.num_joints
+    x = tr._real_batch()
+    shown = x.clone()
+    shown[:, j + 1:j + 3, 0] = torch.sigmoid(CONTACT_SHARPNESS * (x[:, j + 1:j + 3, 0] - 0.5))
+    with torch.no_grad():
+        assert torch.allclose(tr._disc(x), tr.D(shown)) and not torch.allclose(tr.D(x), tr.D(shown))
+    logs = [tr.step() for _ in range(2)]
+    assert all(np.isfinite(v["d"]) for v in logs)
+    tr.save()
+    assert small_trainer(tiny_dataset, tmp_path / "run", resume=True, iters=3).tcfg.d_contacts == "prob"
