@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from modi.errors import ModiError
-from modi.evaluation.metrics import (diversity, fid, foot_skate, kid, multimodality,
+from modi.evaluation.metrics import (diversity, fid, foot_skate, kid, multimodality, root_speed,
                                      precision_recall)
 
 
@@ -131,3 +131,14 @@ def test_foot_skate_sliding_and_static():
     lift = np.zeros((1, 31, 1, 3)); lift[0, :, 0, 1] = 0.2 * t
     assert foot_skate(lift, np.ones((1, 31, 1))) == pytest.approx(0.0)
     assert foot_skate(lift, np.ones((1, 31, 1)), horizontal=False) == pytest.approx(20.0)
+
+
+def test_root_speed_counts_horizontal_travel_only():
+    t = np.arange(31)[None, :, None] / 30.0                  # one second at 30 fps
+    walk = np.concatenate([1.5 * t, 0.9 + 0 * t, 0 * t], -1)   # 1.5 m/s along x at hip height
+    bob = np.concatenate([0 * t, 0.9 + 0.1 * np.sin(20 * t), 0 * t], -1)  # up and down only
+    assert root_speed(walk) == pytest.approx(1.5)
+    assert root_speed(bob) == 0.0
+    assert root_speed(np.concatenate([walk, bob])) == pytest.approx(0.75)
+    with pytest.raises(ModiError):
+        root_speed(walk[0])

@@ -26,7 +26,8 @@ SEED_STRIDE = 10_000_000
 @dataclass
 class FeatureSet:
     """Per-motion classifier features (N, D), predicted class ids (N,), feet (N, T, 2, 3) metres,
-    contacts (N, T, 2) in [0, 1]; ``labels`` true classifier-label ids (-1 = none) for real data."""
+    contacts (N, T, 2) in [0, 1], root (N, T, 3) metres; ``labels`` true classifier-label ids
+    (-1 = none) for real data."""
 
     feat: np.ndarray
     pred: np.ndarray
@@ -34,6 +35,7 @@ class FeatureSet:
     contacts: np.ndarray
     labels: np.ndarray | None = None
     w: np.ndarray | None = None
+    root: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.feat)
@@ -75,13 +77,13 @@ def real_features(dataset, split: str, clf: Classifier) -> FeatureSet:
     feet = joints[:, :, list(dataset.skeleton.feet)]
     contacts = np.stack([raw[:, j + 1, 0, :], raw[:, j + 2, 0, :]], axis=-1)
     labels = dataset_label_map(dataset, clf)[dataset.labels(split)]
-    return FeatureSet(feat, logits.argmax(1), feet, contacts, labels)
+    return FeatureSet(feat, logits.argmax(1), feet, contacts, labels, root=joints[:, :, 0])
 
 
 def generated_features(model, clf: Classifier, n: int = 2000, seed: int = 0, batch: int = 64,
                        truncation: float = 1.0, keep_w: bool = False) -> FeatureSet:
     """Generate ``n`` motions in batches of ``batch`` and featurise them (predicted contacts)."""
-    feats, preds, feet, contacts, ws = [], [], [], [], []
+    feats, preds, feet, contacts, ws, roots = [], [], [], [], [], []
     seeds = seed * SEED_STRIDE + np.arange(n)
     f = list(model.skeleton.feet)
     for i in range(0, n, batch):
@@ -91,11 +93,13 @@ def generated_features(model, clf: Classifier, n: int = 2000, seed: int = 0, bat
         feats.append(ft)
         preds.append(lg.argmax(1))
         feet.append(mb.joints[:, :, f])
+        roots.append(mb.joints[:, :, 0])
         contacts.append(mb.contacts)
         if keep_w:
             ws.append(w.cpu().numpy())
     cat = np.concatenate
-    return FeatureSet(cat(feats), cat(preds), cat(feet), cat(contacts), None, cat(ws) if keep_w else None)
+    return FeatureSet(cat(feats), cat(preds), cat(feet), cat(contacts), None, cat(ws) if keep_w else None,
+                      cat(roots))
 
 
 def compare(ref: FeatureSet, other: FeatureSet, seed: int = 0, kid_subsets: int = 100,
@@ -108,6 +112,7 @@ def compare(ref: FeatureSet, other: FeatureSet, seed: int = 0, kid_subsets: int 
         "diversity": M.diversity(other.feat, 200, seed=seed),
         "multimodality": M.multimodality(other.feat, other.pred, 20, seed=seed),
         "foot_skate_cm_s": M.foot_skate(other.feet, other.contacts),
+        "root_speed_m_s": M.root_speed(other.root) if other.root is not None else float("nan"),
         "n": len(other),
     }
 
@@ -160,7 +165,7 @@ def format_table(result: dict) -> str:
     """Paper-Table-2-style text: one row per checkpoint plus the real TEST-vs-TRAIN floor."""
     cols = [("FID↓", "fid", "{:.2f}"), ("KID↓", "kid", "{:.3f}"), ("Prec↑", "precision", "{:.3f}"),
             ("Rec↑", "recall", "{:.3f}"), ("Div", "diversity", "{:.2f}"), ("MModal", "multimodality", "{:.2f}"),
-            ("Skate cm/s↓", "foot_skate_cm_s", "{:.2f}")]
+            ("Skate cm/s↓", "foot_skate_cm_s", "{:.2f}"), ("Root m/s", "root_speed_m_s", "{:.3f}")]
     rows = [("real TEST vs TRAIN (floor)", result["real"])] + list(result["generated"].items())
     width = max(len(r[0]) for r in rows) + 2
     lines = ["".ljust(width) + "".join(h.rjust(12) for h, _, _ in cols)]

@@ -201,3 +201,15 @@ def foot_skate(foot_pos, contact, fps: float = 30.0, threshold: float = 0.5,
     speed = np.linalg.norm(v, axis=-1) * fps * 100.0
     on = (c[:, 1:] > threshold) & (c[:, :-1] > threshold)
     return float(speed[on].mean()) if on.any() else 0.0
+
+
+def root_speed(root_pos, fps: float = 30.0) -> float:
+    """Mean horizontal root speed (m/s): root_pos (B, T, 3) metres, Y-up; mean over motions and
+    frames of ‖(x, z)(t) − (x, z)(t−1)‖·fps. The classifier features are root-relative, so this
+    is the one number that shows whether a set travels (walks, runs) as much as the data."""
+    p = np.asarray(root_pos, dtype=np.float64)
+    if p.ndim != 3 or p.shape[-1] != 3:
+        raise ModiError(f"root_speed: expected root_pos (B,T,3), got {p.shape}")
+    if p.shape[1] < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(p[..., [0, 2]], axis=1), axis=-1).mean() * fps)
