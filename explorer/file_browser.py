@@ -38,6 +38,7 @@ class FileBrowser:
     show_hidden: bool = False
     entries: list = field(default_factory=list)
     error: str | None = None
+    replace: Path | None = None  # save mode: an existing file the user was warned about once
 
     def __post_init__(self):
         if self.mode not in ("open", "save"):
@@ -89,8 +90,8 @@ class FileBrowser:
         self.go(self.cwd.parent)
 
     def activate(self, entry: Entry) -> Path | None:
-        """Double-click: enter a folder (None) or choose a file (its path; in save mode it becomes
-        the typed name and is returned as the target)."""
+        """Double-click: enter a folder (None) or pick a file (its path; it also becomes the typed
+        name, so in save mode the Save button then targets it)."""
         if entry.is_dir:
             self.go(entry.path)
             return None
@@ -119,6 +120,10 @@ class FileBrowser:
             return None
         if path.is_dir():
             self.error = f"{path} is a folder"
+            return None
+        if path.exists() and self.replace != path:  # nothing is lost without a second press
+            self.replace = path
+            self.error = f"{path.name} exists: press Save again to replace it"
             return None
         return path
 

@@ -64,6 +64,10 @@ def test_save_appends_the_extension_and_checks_the_folder(tree):
     assert fb.confirm() == (tree / "session.json").resolve()
     fb.filename = "clips/take.JSON"
     assert fb.confirm() == (tree / "clips" / "take.JSON").resolve()
+    (tree / "kept.json").write_text("{}")
+    fb.filename = "kept"
+    assert fb.confirm() is None and "exists" in fb.error and "again" in fb.error  # warned first
+    assert fb.confirm() == (tree / "kept.json").resolve()                       # then replaced
     fb.filename = "missing/x.json"
     assert fb.confirm() is None and "no such folder" in fb.error
     fb.filename = "clips"
