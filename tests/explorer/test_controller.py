@@ -8,24 +8,12 @@ import time
 import numpy as np
 import pytest
 
+from ctl_helpers import settle
 from explorer.controller import Controller
 from explorer.jobs import Session, make_worker
 from explorer.latents import crowd_layout, interpolate, latent_w
 from explorer.state import ExplorerState, Latent, StateError, decode_w, encode_w, load_state, save_state
 from explorer.worker import Worker
-
-
-def settle(ctl: Controller, timeout: float = 60.0) -> None:
-    """Run controller updates until the worker is idle and its results are in."""
-    end = time.monotonic() + timeout
-    while True:
-        ctl.update(0.0)
-        if not ctl.worker.busy():
-            ctl.update(0.0)
-            if not ctl.worker.busy():
-                return
-        assert time.monotonic() < end, "worker did not settle"
-        time.sleep(0.005)
 
 
 @pytest.fixture()

@@ -10,23 +10,12 @@ import numpy as np
 import pytest
 import torch
 
+from ctl_helpers import settle
 from explorer.controller import Controller
 from explorer.jobs import Session, make_worker
 from explorer.scene_build import build_scene
 from explorer.state import ExplorerState, decode_w, load_state
 from modi.synthetic import walk_text
-
-
-def settle(ctl: Controller, timeout: float = 60.0) -> None:
-    end = time.monotonic() + timeout
-    while True:
-        ctl.update(0.0)
-        if not ctl.worker.busy():
-            ctl.update(0.0)
-            if not ctl.worker.busy():
-                return
-        assert time.monotonic() < end, "worker did not settle"
-        time.sleep(0.005)
 
 
 def make_ctl(ckpt) -> Controller:

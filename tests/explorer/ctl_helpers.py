@@ -1,0 +1,15 @@
+"""Helpers shared by the explorer's controller-level tests (imported by name, like tests/synth.py)."""
+import time
+
+
+def settle(ctl, timeout: float = 60.0) -> None:
+    """Run controller updates until the worker is idle and its results are in."""
+    end = time.monotonic() + timeout
+    while True:
+        ctl.update(0.0)
+        if not ctl.worker.busy():
+            ctl.update(0.0)
+            if not ctl.worker.busy():
+                return
+        assert time.monotonic() < end, "worker did not settle"
+        time.sleep(0.005)
