@@ -39,6 +39,7 @@ class DirectionSet:
     n_train: dict
     cosine: np.ndarray  # (K, K) in the order of names
     normals: dict = field(repr=False, default_factory=dict)  # name -> (D,) float32
+    suggested_slots: dict = field(default_factory=dict)  # name -> inclusive [lo, hi] from `modi directions --check`
     note: str = ""  # e.g. fitted for another checkpoint hash
     seconds: float = 0.0
 
@@ -57,6 +58,16 @@ def _radius(d) -> float:
     except (TypeError, ValueError):
         return DEFAULT_RADIUS
     return r if np.isfinite(r) and r > 0 else DEFAULT_RADIUS
+
+
+def _suggested(d) -> list | None:
+    """The calibrated W+ slot range ([lo, hi) in the file) as inclusive [lo, hi], or None."""
+    sl = d.metadata.get("edit_slots")
+    try:
+        lo, hi = int(sl[0]), int(sl[1])
+    except (TypeError, ValueError, IndexError):
+        return None
+    return [lo, hi - 1] if 0 <= lo < hi else None
 
 
 def load_direction_set(path, model_hash: str = "", latent_dim: int | None = None) -> DirectionSet:
@@ -86,7 +97,8 @@ def load_direction_set(path, model_hash: str = "", latent_dim: int | None = None
         remaining_accuracy={n: float(dirs[n].remaining_accuracy) for n in names},
         n_train={n: int(dirs[n].n_train) for n in names},
         cosine=cosine_matrix([dirs[n] for n in names]),
-        normals={n: np.asarray(dirs[n].normal, np.float32) for n in names}, note=note)
+        normals={n: np.asarray(dirs[n].normal, np.float32) for n in names}, note=note,
+        suggested_slots={n: sl for n in names if (sl := _suggested(dirs[n])) is not None})
 
 
 def find_directions(model) -> tuple[DirectionSet | None, str]:

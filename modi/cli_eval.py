@@ -63,7 +63,7 @@ def cmd_eval(args) -> int:
     t0 = time.perf_counter()
     clf = load_classifier(args.classifier)
     ds = load_dataset(_data_path(args, args.ckpt[0]))
-    res = evaluate(args.ckpt, ds, clf, n=args.n, seed=args.seed, batch=args.batch, log=log)
+    res = evaluate(args.ckpt, ds, clf, n=args.n, seed=args.seed, batch=args.batch, log=log, truncation=args.truncation)
     if args.plot:
         plot_histograms(res, clf.labels, args.plot)
         log(f"wrote {args.plot}")
@@ -71,7 +71,7 @@ def cmd_eval(args) -> int:
         print(json.dumps(json_view(res)))
     else:
         print(format_table(res))
-        print(f"({args.n} generated motions per checkpoint, psi=1, seed {args.seed}; real: "
+        print(f"({args.n} generated motions per checkpoint, psi={args.truncation:g}, seed {args.seed}; real: "
               f"{len(ds.test)} test vs {len(ds.train)} train windows; {time.perf_counter() - t0:.1f} s total)")
     return 0
 
@@ -111,14 +111,45 @@ def cmd_directions(args) -> int:
     if args.check:
         if GRAD not in dirs:
             raise ModiError(f"--check needs the {GRAD} direction, which could not be fitted")
-        for r in args.radius or [None]:
-            res = check_direction(model, dirs[GRAD], GRAD, n=args.check_n, steps=7, radius=r)
-            print(f"check {GRAD}, r = {res['radius']:.2f}: rises monotonically for {res['monotonic']:.0%} of "
-                  f"{res['n']} fresh latents (7 steps in [-r, r]; no step falls by more than {res['tol']:.3f}, "
-                  f"last > first; strict {res['strict']:.0%}, 2x tolerance {res['loose']:.0%}); "
-                  f"bar 90%: {'PASS' if res['monotonic'] >= 0.9 else 'FAIL'}")
-            print("  mean score per step: " + " ".join(f"{v:.3f}" for v in res["mean_scores"]))
+        _check_grad(args, model, dirs[GRAD], log)
     return 0
+
+
+def _print_check(label: str, res: dict) -> None:
+    from modi.evaluation.latent_eval import GRAD
+
+    lo, hi = res["slots"]
+    print(f"check {GRAD} ({label}), r = {res['radius']:.2f}, W+ slots {lo}..{hi - 1}: rises monotonically for "
+          f"{res['monotonic']:.0%} of {res['n']} fresh latents (7 steps in [-r, r]; no step falls by more than "
+          f"{res['tol']:.3f}, last > first; strict {res['strict']:.0%}, 2x tolerance {res['loose']:.0%}); "
+          f"bar 90%: {'PASS' if res['monotonic'] >= 0.9 else 'FAIL'}")
+    print("  mean score per step: " + " ".join(f"{v:.3f}" for v in res["mean_scores"]))
+
+
+def _check_grad(args, model, d, log) -> None:
+    """The monotonic-lift check: at the calibrated edit setting (chosen on separate latents and
+    stored with the direction), at the reference radius on all slots, and at any --radius given."""
+    from modi.evaluation.latent_eval import GRAD, calibrate_edit, check_direction, store_edit_setting
+
+    md = d.metadata
+    if args.radius is None:
+        if "edit_slots" not in md or args.recalibrate:
+            t = time.perf_counter()
+            log(f"calibrating the edit setting of {GRAD} on {args.calibrate_n} separate latents")
+            calib = calibrate_edit(model, d, GRAD, n=args.calibrate_n)
+            d = store_edit_setting(args.ckpt, GRAD, calib)
+            md = d.metadata
+            print(f"calibrated edit setting: W+ slots {calib['slots'][0]}..{calib['slots'][1] - 1}, "
+                  f"r = {calib['radius']:.2f} (monotonic for {calib['monotonic']:.0%} of {calib['n']} calibration "
+                  f"latents, mean rise {calib['rise']:.3f}; {time.perf_counter() - t:.0f} s; stored with the direction)")
+            for hi, r, mono, rise in calib["grid"]:
+                log(f"  slots 0..{hi - 1} r {r:.2f}: monotonic {mono:.0%}, rise {rise:.3f}")
+        _print_check("calibrated setting", check_direction(model, d, GRAD, n=args.check_n, steps=7,
+                                                           slots=tuple(md["edit_slots"])))
+        r0 = md.get("edit_radius_r0", md.get("edit_radius"))
+        _print_check("reference radius, all slots", check_direction(model, d, GRAD, n=args.check_n, steps=7, radius=r0))
+    for r in args.radius or []:
+        _print_check("all slots", check_direction(model, d, GRAD, n=args.check_n, steps=7, radius=r))
 
 
 def cmd_eval_clusters(args) -> int:
@@ -197,6 +228,8 @@ def register(sub) -> None:
     p.add_argument("--n", type=int, default=2000, help="generated motions per checkpoint")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--truncation", type=float, default=1.0,
+                   help="truncation ψ of the generated samples (1 = none; lower trades diversity for fidelity)")
     p.add_argument("--plot", default=None, help="write a PNG of predicted-class histograms")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_eval)
@@ -212,7 +245,10 @@ def register(sub) -> None:
     p.add_argument("--check", action="store_true", help="monotonic-lift check of the grad direction")
     p.add_argument("--check-n", type=int, default=100)
     p.add_argument("--radius", type=float, nargs="+", default=None,
-                   help="edit radius/radii for --check (default: the reference r0 stored with the direction)")
+                   help="check at these radii on all W+ slots instead of the calibrated setting")
+    p.add_argument("--calibrate-n", type=int, default=150,
+                   help="latents (apart from the check's) used to choose the edit slots and radius")
+    p.add_argument("--recalibrate", action="store_true", help="choose the edit setting again")
     p.set_defaults(func=cmd_directions)
 
     p = sub.add_parser("eval-clusters", help="K-means on W: purity/NMI against predicted (and true) labels")

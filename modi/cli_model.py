@@ -4,6 +4,10 @@ from __future__ import annotations
 import json
 
 
+SCHEDULE_DEFAULTS = {"ckpt_every": 2000, "sample_every": 2000, "log_every": 10, "foot_weight": 1.0,
+                     "foot_start": 0, "foot_ramp": 0, "d_contacts": "raw"}
+
+
 def cmd_train(args) -> int:
     import torch
 
@@ -15,11 +19,15 @@ def cmd_train(args) -> int:
 
     mcfg = ModelConfig(arch=args.arch, scaler=args.scaler, n_inplace=args.inplace, width=args.width,
                        n_mlp=args.n_mlp)
+    # Flags typed on a --resume change the saved run's loss schedule; otherwise they are the defaults.
+    given = {k: getattr(args, k) for k in SCHEDULE_DEFAULTS if getattr(args, k) is not None}
+    sched = {**SCHEDULE_DEFAULTS, **given}
     tcfg = TrainConfig(batch=args.batch, iters=args.iters, device=args.device, seed=args.seed,
-                       ckpt_every=args.ckpt_every, sample_every=args.sample_every, minutes=args.minutes,
-                       log_every=args.log_every, foot_weight=args.foot_weight, foot_start=args.foot_start,
-                       foot_ramp=args.foot_ramp, d_contacts=args.d_contacts)
-    trainer = Trainer(args.data, args.out, mcfg, tcfg, resume=args.resume, progress=not args.quiet)
+                       minutes=args.minutes, **sched)
+    trainer = Trainer(args.data, args.out, mcfg, tcfg, resume=args.resume, progress=not args.quiet,
+                      overrides=given if args.resume else None)
+    if args.resume and given:
+        print("resumed with changed settings: " + ", ".join(f"{k}={v}" for k, v in given.items()))
     if trainer.dist.main:
         print(f"training on {trainer.device} x{trainer.dist.world}: {len(trainer.data)} windows, "
               f"G {sum(p.numel() for p in trainer.G.parameters()) / 1e6:.2f} M params, "
@@ -77,12 +85,12 @@ def register(sub) -> None:
     p.add_argument("--minutes", type=float, default=None, help="stop (with a checkpoint) after this wall time")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, cuda:1 ...")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--ckpt-every", type=int, default=2000)
-    p.add_argument("--sample-every", type=int, default=2000)
-    p.add_argument("--log-every", type=int, default=10)
-    p.add_argument("--foot-weight", type=float, default=1.0, help="foot-skate loss weight (paper: 1, BVH units)")
-    p.add_argument("--foot-start", type=int, default=0, help="iteration at which the foot losses switch on")
-    p.add_argument("--foot-ramp", type=int, default=0, help="iterations to ramp the foot losses to full weight")
+    p.add_argument("--ckpt-every", type=int, default=None)
+    p.add_argument("--sample-every", type=int, default=None)
+    p.add_argument("--log-every", type=int, default=None)
+    p.add_argument("--foot-weight", type=float, default=None, help="foot-skate loss weight (paper and default: 1, BVH units); with --resume, changes the saved run's")
+    p.add_argument("--foot-start", type=int, default=None, help="iteration at which the foot losses switch on")
+    p.add_argument("--foot-ramp", type=int, default=None, help="iterations to ramp the foot losses to full weight")
     p.add_argument("--arch", choices=["skeleton", "non-skeleton"], default="skeleton",
                    help="ablation: plain 2-D convs on the entity x time grid")
     p.add_argument("--scaler", choices=["conv", "pool"], default="conv",
@@ -90,7 +98,7 @@ def register(sub) -> None:
     p.add_argument("--inplace", type=int, default=2, help="in-place convs per level (ablation: 1)")
     p.add_argument("--width", type=float, default=1.0, help="channel width multiplier")
     p.add_argument("--n-mlp", type=int, default=8, help="mapping network depth")
-    p.add_argument("--d-contacts", choices=("raw", "prob"), default="raw",
+    p.add_argument("--d-contacts", choices=("raw", "prob"), default=None,
                    help="what D sees of the contact channels: raw values, or σ(12(c-0.5)) for real and fake")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     p.add_argument("--quiet", action="store_true")

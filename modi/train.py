@@ -12,7 +12,7 @@ import json
 import os
 import signal
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +59,19 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
         return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
+
+
+RESUME_OVERRIDABLE = ("foot_weight", "foot_start", "foot_ramp", "d_contacts", "ckpt_every", "sample_every",
+                      "log_every")
+
+
+def apply_overrides(cfg: TrainConfig, overrides: dict) -> TrainConfig:
+    """The saved config of a resumed run with the loss-schedule settings in ``overrides`` changed
+    (fine-tuning a run with, say, a lower foot weight); anything else is refused."""
+    bad = sorted(set(overrides) - set(RESUME_OVERRIDABLE))
+    if bad:
+        raise CheckpointError(f"cannot change {', '.join(bad)} when resuming (only {', '.join(RESUME_OVERRIDABLE)})")
+    return replace(cfg, **overrides)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -122,7 +135,8 @@ class Distributed:
 
 class Trainer:
     def __init__(self, data_path, out_dir: str, model_cfg: ModelConfig | None = None,
-                 train_cfg: TrainConfig | None = None, resume: bool = False, progress: bool = True):
+                 train_cfg: TrainConfig | None = None, resume: bool = False, progress: bool = True,
+                 overrides: dict | None = None):
         self.out = Path(out_dir)
         self.progress = progress
         ckpt = self.out / "checkpoint.safetensors"
@@ -134,9 +148,9 @@ class Trainer:
             meta = resume_state[1]
             model_cfg = ModelConfig.from_dict(meta["config"])
             saved = TrainConfig.from_dict(meta["train"])
-            if train_cfg is not None:  # allow extending the run / changing the time budget only
+            if train_cfg is not None:  # allow extending the run / changing the time budget
                 saved.iters, saved.minutes = train_cfg.iters, train_cfg.minutes
-            train_cfg = saved
+            train_cfg = apply_overrides(saved, overrides or {})
         self.mcfg = model_cfg or ModelConfig()
         self.tcfg = train_cfg or TrainConfig()
         self.device = resolve_device(self.tcfg.device)

@@ -11,7 +11,8 @@ from modi.data import is_test_clip, load_dataset, prepare
 from modi.directions import load_directions
 from modi.evaluation.classifier import save_classifier, train_classifier
 from modi.evaluation.evaluate import KEYS
-from modi.evaluation.latent_eval import check_direction, cluster_scores, monotonic_fraction, purity
+from modi.evaluation.latent_eval import (calibrate_edit, check_direction, cluster_scores, edit_scores,
+                                         monotonic_fraction, purity, score_latents, store_edit_setting)
 from modi.generator import ModelConfig
 from modi.model import Model
 from modi.train import TrainConfig, Trainer
@@ -64,6 +65,18 @@ def test_eval_json_end_to_end(tiny, capsys):
             assert np.isfinite(res[part][k]), (part, k, res[part])
     assert res["generated"]["n"] == 40 and res["real"]["n"] == len(load_dataset(data).test)
     assert res["real"]["fid"] >= 0 and 0 <= res["real"]["precision"] <= 1
+
+
+def test_eval_truncation_zero_gives_one_motion(tiny, capsys):
+    """ψ = 0 makes every sample w̄: diversity collapses to 0, and the ψ is reported."""
+    data, ckpt, clf = tiny
+    rc, out, err = _run(capsys, "eval", "--ckpt", ckpt, "--data", data, "--classifier", clf, "--n", 20,
+                        "--truncation", 0, "--json")
+    assert rc == 0, err
+    res = json.loads(out)["generated"]
+    assert res["truncation"] == 0 and res["diversity"] == pytest.approx(0.0, abs=1e-4)
+    rc, out, _ = _run(capsys, "eval", "--ckpt", ckpt, "--data", data, "--classifier", clf, "--n", 20, "--json")
+    assert json.loads(out)["generated"]["diversity"] > 1e-3
 
 
 def test_eval_table_with_two_checkpoints_and_plot(tiny, capsys, tmp_path):
@@ -180,3 +193,34 @@ def test_train_classifier_cli(tiny, capsys, tmp_path):
     assert "test accuracy" in text and out.is_file()
     from modi.evaluation.classifier import load_classifier
     assert load_classifier(out).meta["data"] == str(data)
+
+
+def test_slot_edits_and_calibration(tiny, capsys, tmp_path):
+    """Edits on all slots equal an edit in W; an empty slot range moves nothing; calibration picks
+    the best grid cell and stores it with the direction, where the check then finds it."""
+    data, ckpt, _ = tiny
+    local = tmp_path / "g.safetensors"
+    local.write_bytes(ckpt.read_bytes())
+    attr = "right_wrist_verticality"
+    rc, _, err = _run(capsys, "directions", "--ckpt", local, "--n", 120, "--attr", attr)
+    assert rc == 0, err
+    model = Model.load(local)
+    d = load_directions(local.with_name("g.directions.safetensors"))[attr]
+    w = model.sample_w([5, 6, 7], 1.0)
+    s_all = edit_scores(model, w, d, attr, 2.0, steps=3)
+    n_hat = torch.as_tensor(d.normal)
+    direct = score_latents(model, torch.cat([w + a * n_hat for a in (-2.0, 0.0, 2.0)]), [attr])[attr]
+    np.testing.assert_allclose(s_all, direct.reshape(3, 3).T, atol=1e-5)
+    still = edit_scores(model, w, d, attr, 2.0, steps=3, slots=(0, 0))
+    np.testing.assert_allclose(still, still[:, :1].repeat(3, 1), atol=1e-6)
+    calib = calibrate_edit(model, d, attr, n=6, radii=[1.0, 3.0], slot_ends=[2, model.n_latent])
+    assert len(calib["grid"]) == 4
+    best = max(calib["grid"], key=lambda row: (row[2], row[3]))
+    assert calib["slots"] == [0, best[0]] and calib["radius"] == best[1] and calib["monotonic"] == best[2]
+    store_edit_setting(local, attr, calib)
+    stored = load_directions(local.with_name("g.directions.safetensors"))[attr]
+    assert stored.metadata["edit_slots"] == calib["slots"] and stored.metadata["edit_radius"] == best[1]
+    assert stored.metadata["edit_radius_r0"] == d.metadata["edit_radius"]
+    np.testing.assert_array_equal(stored.normal, d.normal)
+    res = check_direction(model, stored, attr, n=4, slots=tuple(stored.metadata["edit_slots"]))
+    assert res["radius"] == best[1] and res["slots"] == calib["slots"]

@@ -209,3 +209,20 @@ def test_discriminator_can_see_contact_probabilities(tiny_dataset, tmp_path):
     assert all(np.isfinite(v["d"]) for v in logs)
     tr.save()
     assert small_trainer(tiny_dataset, tmp_path / "run", resume=True, iters=3).tcfg.d_contacts == "prob"
+
+
+def test_resume_can_change_the_loss_schedule_only(tiny_dataset, tmp_path):
+    """Resuming keeps the saved settings unless overridden; loss-schedule overrides take effect
+    (the foot loss is then weighted differently) and anything else is refused by name."""
+    from modi.train import apply_overrides
+
+    tr = small_trainer(tiny_dataset, tmp_path / "run", iters=1, foot_weight=1.0)
+    tr.run()
+    kept = Trainer(str(tiny_dataset), str(tmp_path / "run"), None, None, resume=True, progress=False)
+    assert kept.tcfg.foot_weight == 1.0 and kept.tcfg.batch == 4
+    changed = Trainer(str(tiny_dataset), str(tmp_path / "run"), None, None, resume=True, progress=False,
+                      overrides={"foot_weight": 0.25, "d_contacts": "prob"})
+    assert changed.tcfg.foot_weight == 0.25 and changed.tcfg.d_contacts == "prob" and changed.tcfg.batch == 4
+    assert changed.iteration == kept.iteration == 1
+    with pytest.raises(CheckpointError, match="batch"):
+        apply_overrides(kept.tcfg, {"batch": 8})

@@ -94,6 +94,13 @@ def _curve(ui: UI, d) -> None:
         return
     r = ctl.direction_radius(name)
     imgui.text(f"{short_name(name)}: score vs step")
+    sug = d.suggested_slots.get(name)
+    if sug is not None and list(ctl.state.edit.slots or []) != list(sug):
+        imgui.same_line()
+        if imgui.small_button(f"use slots {sug[0]}..{sug[1]}"):
+            ctl.set_edit_slots(*sug)
+        record(ui, "edit_suggested_slots")
+        tip("The W+ slot range on which this direction edits most cleanly (chosen by `modi directions --check`).")
     cv = ctl.curve
     h = ui.font_px * 4.2
     if cv is None or cv["name"] != name:

@@ -117,9 +117,10 @@ def compare(ref: FeatureSet, other: FeatureSet, seed: int = 0, kid_subsets: int 
     }
 
 
-def evaluate(ckpts, dataset, clf: Classifier, n: int = 2000, seed: int = 0, batch: int = 64, log=None) -> dict:
+def evaluate(ckpts, dataset, clf: Classifier, n: int = 2000, seed: int = 0, batch: int = 64, log=None,
+             truncation: float = 1.0) -> dict:
     """-> {"real": metrics(test vs train), "generated": {ckpt: metrics}, "timing": {...},
-    "hist": {"train"|"test"|ckpt: predicted-class counts}}."""
+    "hist": {"train"|"test"|ckpt: predicted-class counts}}. ``truncation``: ψ of the samples."""
     from modi.model import Model
 
     log = log or (lambda s: None)
@@ -141,9 +142,10 @@ def evaluate(ckpts, dataset, clf: Classifier, n: int = 2000, seed: int = 0, batc
     out["hist"]["test"] = np.bincount(test.pred, minlength=n_cls).tolist()
     for name, model in models.items():
         t2 = time.perf_counter()
-        gen = generated_features(model, clf, n, seed, batch)
+        gen = generated_features(model, clf, n, seed, batch, truncation=truncation)
         tg = time.perf_counter() - t2
         res = compare(train, gen, seed)
+        res["truncation"] = truncation
         timing[name] = {"generate_s": tg, "metrics_s": time.perf_counter() - t2 - tg}
         log(f"{name}: {n} motions generated + featurised in {tg:.1f} s, metrics in {timing[name]['metrics_s']:.1f} s")
         out["generated"][name] = res

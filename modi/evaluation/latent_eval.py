@@ -16,6 +16,7 @@ from modi.errors import ModiError
 
 GRAD = "gradual_right_arm_lift"
 CHECK_SEED = 1_000_000_000   # check latents never overlap the fitting seeds 0..N-1
+CALIBRATION_SEED = 1_500_000_000   # nor the calibration latents (edit setting chosen on these)
 
 
 def directions_path(ckpt) -> Path:
@@ -125,12 +126,19 @@ def fit_directions(model, ckpt, attrs=None, n: int = 10000, seed: int = 0, ratio
     return out, not synthesised, failed
 
 
-def edit_scores(model, w: torch.Tensor, direction: Direction, attr: str, radius: float, steps: int = 7) -> np.ndarray:
-    """Scores (N, steps) of G(w + α n̂) for α ∈ linspace(−radius, radius, steps)."""
-    alphas = np.linspace(-radius, radius, steps)
+def edit_scores(model, w: torch.Tensor, direction: Direction, attr: str, radius: float, steps: int = 7,
+                slots: tuple[int, int] | None = None) -> np.ndarray:
+    """Scores (N, steps) of G(w + α n̂) for α ∈ linspace(−radius, radius, steps); w (N, D) in W.
+    ``slots`` = [lo, hi) moves only those W+ slots (None: all, i.e. an edit in W)."""
+    alphas = torch.as_tensor(np.linspace(-radius, radius, steps), dtype=w.dtype)
     n_hat = torch.as_tensor(direction.normal, dtype=w.dtype, device=w.device)
-    edited = (w[:, None] + torch.as_tensor(alphas, dtype=w.dtype)[None, :, None] * n_hat).reshape(-1, w.shape[1])
-    return score_latents(model, edited, [attr])[attr].reshape(len(w), steps)
+    L = model.n_latent
+    lo, hi = (0, L) if slots is None else (int(slots[0]), int(slots[1]))
+    on = torch.zeros(L, dtype=w.dtype)
+    on[lo:hi] = 1.0
+    wp = w[:, None, None, :].expand(len(w), steps, L, w.shape[1])
+    edited = wp + alphas[None, :, None, None] * on[None, None, :, None] * n_hat
+    return score_latents(model, edited.reshape(-1, L, w.shape[1]), [attr])[attr].reshape(len(w), steps)
 
 
 def monotonic_fraction(scores: np.ndarray, tol: float) -> float:
@@ -143,9 +151,15 @@ def monotonic_fraction(scores: np.ndarray, tol: float) -> float:
     return float(ok.mean())
 
 
+def _tolerance(direction: Direction, attr: str) -> float:
+    return 1.0 / 14 if attr == GRAD else 0.02 * max(direction.metadata.get("score_std", 1.0), 1e-9)
+
+
 def check_direction(model, direction: Direction, attr: str = GRAD, n: int = 100, steps: int = 7,
-                    radius: float | None = None, tol: float | None = None, seed: int = CHECK_SEED) -> dict:
-    """Monotonic-edit check: n fresh latents, ``steps`` edits in [−r, r] along n̂.
+                    radius: float | None = None, tol: float | None = None, seed: int = CHECK_SEED,
+                    slots: tuple[int, int] | None = None) -> dict:
+    """Monotonic-edit check: n fresh latents, ``steps`` edits in [−r, r] along n̂ on W+ slots
+    ``slots`` = [lo, hi) (None: all).
 
     r defaults to the reference radius (2·max distance of the min/max-score samples to the
     boundary). tol defaults to one quantum of the grad score (1/14: one of its 14 window-to-window
@@ -153,14 +167,55 @@ def check_direction(model, direction: Direction, attr: str = GRAD, n: int = 100,
     """
     attr = ALIASES.get(attr, attr)
     r = float(radius if radius is not None else direction.metadata.get("edit_radius", 3.0))
-    if tol is None:
-        tol = 1.0 / 14 if attr == GRAD else 0.02 * max(direction.metadata.get("score_std", 1.0), 1e-9)
+    tol = _tolerance(direction, attr) if tol is None else tol
     w = model.sample_w(seed + np.arange(n), 1.0)
-    s = edit_scores(model, w, direction, attr, r, steps)
-    return {"attr": attr, "n": n, "steps": steps, "radius": r, "tol": tol,
+    s = edit_scores(model, w, direction, attr, r, steps, slots)
+    lo, hi = (0, model.n_latent) if slots is None else (int(slots[0]), int(slots[1]))
+    return {"attr": attr, "n": n, "steps": steps, "radius": r, "tol": tol, "slots": [lo, hi],
             "monotonic": monotonic_fraction(s, tol), "strict": monotonic_fraction(s, 0.0),
             "loose": monotonic_fraction(s, 2 * tol),
             "mean_scores": s.mean(0).tolist()}
+
+
+def calibrate_edit(model, direction: Direction, attr: str, n: int = 150, steps: int = 7,
+                   seed: int = CALIBRATION_SEED, radii=None, slot_ends=None) -> dict:
+    """Pick the edit setting (W+ slots [0, hi), radius) under which moving along n̂ raises the score
+    monotonically for the most of ``n`` calibration latents (seeds apart from the fitting and the
+    check seeds, so a check afterwards is not flattered by the choice); ties go to the larger mean
+    rise. Radii default to multiples of the fitting latents' spread along n̂ (distance_std).
+    -> {"slots": [0, hi), "radius", "monotonic", "rise", "grid": [[hi, r, monotonic, rise], ...]}."""
+    attr = ALIASES.get(attr, attr)
+    L = model.n_latent
+    spread = float(direction.metadata.get("distance_std") or 0.0) or 0.3
+    radii = list(radii) if radii is not None else [round(k * spread, 3) for k in (5, 10, 15, 20, 30)]
+    ends = sorted(set(slot_ends)) if slot_ends is not None else sorted({min(L, e) for e in (4, 6, 8, 10, 12, L)})
+    tol = _tolerance(direction, attr)
+    w = model.sample_w(seed + np.arange(n), 1.0)
+    grid, best = [], None
+    for hi in ends:
+        for r in radii:
+            s = edit_scores(model, w, direction, attr, r, steps, (0, hi))
+            row = [int(hi), float(r), monotonic_fraction(s, tol), float((s[:, -1] - s[:, 0]).mean())]
+            grid.append(row)
+            if best is None or (row[2], row[3]) > (best[2], best[3]):
+                best = row
+    return {"attr": attr, "n": n, "slots": [0, best[0]], "radius": best[1], "monotonic": best[2],
+            "rise": best[3], "grid": grid}
+
+
+def store_edit_setting(ckpt, name: str, calib: dict) -> Direction:
+    """Write the calibrated slots/radius into direction ``name``'s metadata in the cache file
+    (``edit_slots`` [lo, hi) and ``edit_radius``; the reference radius stays as ``edit_radius_r0``)."""
+    path = directions_path(ckpt)
+    dirs = load_directions(path)
+    d = dirs[name]
+    md = d.metadata
+    md.setdefault("edit_radius_r0", md.get("edit_radius"))
+    md.update(edit_slots=list(calib["slots"]), edit_radius=float(calib["radius"]),
+              calibration={"n": calib["n"], "monotonic": calib["monotonic"], "rise": calib["rise"],
+                           "seed": CALIBRATION_SEED})
+    save_directions(path, dirs)
+    return d
 
 
 # ------------------------------------------------------------------------------------------ clusters

@@ -271,3 +271,21 @@ def test_state_with_an_imported_clip_and_an_edit_renders_the_same(edit_ckpt, wal
         assert (tmp_path / "imported.mp4").stat().st_size > 0, ctl.messages[-3:]
     finally:
         ctl.worker.close()
+
+
+def test_direction_set_offers_the_calibrated_slot_range(tmp_path):
+    """A direction whose metadata holds the calibrated edit_slots [lo, hi) is offered as the
+    inclusive [lo, hi - 1]; one without (or with a malformed value) offers nothing."""
+    from modi.directions import Direction, save_directions
+    from explorer.edits import load_direction_set
+
+    def direction(md):
+        n = np.zeros(8, np.float32)
+        n[0] = 1.0
+        return Direction(n, 0.0, 0.9, 0.8, 10, attr="hand_height", metadata=md)
+
+    path = tmp_path / "x.directions.safetensors"
+    save_directions(path, {"hand_height": direction({"edit_slots": [0, 8], "edit_radius": 4.0}),
+                           "root_speed": direction({}), "crouch_depth": direction({"edit_slots": "bad"})})
+    d = load_direction_set(path, latent_dim=8)
+    assert d.suggested_slots == {"hand_height": [0, 7]} and d.radius["hand_height"] == 4.0
