@@ -4,29 +4,25 @@ from __future__ import annotations
 import json
 
 
-SCHEDULE_DEFAULTS = {"ckpt_every": 2000, "sample_every": 2000, "log_every": 10, "foot_weight": 1.0,
-                     "foot_start": 0, "foot_ramp": 0, "d_contacts": "raw"}
-
-
 def cmd_train(args) -> int:
     import torch
 
     from .generator import ModelConfig
-    from .train import TrainConfig, Trainer
+    from .train import RESUME_OVERRIDABLE, TrainConfig, Trainer
 
     if args.threads:
         torch.set_num_threads(args.threads)
 
     mcfg = ModelConfig(arch=args.arch, scaler=args.scaler, n_inplace=args.inplace, width=args.width,
                        n_mlp=args.n_mlp)
-    # Flags typed on a --resume change the saved run's loss schedule; otherwise they are the defaults.
-    given = {k: getattr(args, k) for k in SCHEDULE_DEFAULTS if getattr(args, k) is not None}
-    sched = {**SCHEDULE_DEFAULTS, **given}
+    # Schedule flags left out (None) take TrainConfig's defaults; typed on a --resume, they change
+    # the saved run's settings.
+    given = {k: getattr(args, k) for k in RESUME_OVERRIDABLE if getattr(args, k) is not None}
     tcfg = TrainConfig(batch=args.batch, iters=args.iters, device=args.device, seed=args.seed,
-                       minutes=args.minutes, **sched)
+                       minutes=args.minutes, **given)
     trainer = Trainer(args.data, args.out, mcfg, tcfg, resume=args.resume, progress=not args.quiet,
                       overrides=given if args.resume else None)
-    if args.resume and given:
+    if trainer.dist.main and args.resume and given:
         print("resumed with changed settings: " + ", ".join(f"{k}={v}" for k, v in given.items()))
     if trainer.dist.main:
         print(f"training on {trainer.device} x{trainer.dist.world}: {len(trainer.data)} windows, "

@@ -37,10 +37,14 @@ def path_length_penalty(motion: torch.Tensor, wplus: torch.Tensor, mean_path: to
     return (lengths - new_mean).pow(2).mean(), lengths, new_mean
 
 
+def soft_contacts(c: torch.Tensor) -> torch.Tensor:
+    """Raw contact values (any shape) -> soft contact probability sigma(12 (c - 0.5))."""
+    return torch.sigmoid(CONTACT_SHARPNESS * (c - 0.5))
+
+
 def contact_probability(motion_raw: torch.Tensor, n_joints: int) -> torch.Tensor:
     """(B, E, K, T) raw -> (B, T, 2) soft contact sigma(12 (c - 0.5))."""
-    c = motion_raw[:, n_joints + 1:n_joints + 3, 0, :].transpose(1, 2)
-    return torch.sigmoid(CONTACT_SHARPNESS * (c - 0.5))
+    return soft_contacts(motion_raw[:, n_joints + 1:n_joints + 3, 0, :].transpose(1, 2))
 
 
 def foot_losses(motion_norm: torch.Tensor, normalizer: Normalizer, skeleton: Skeleton):

@@ -24,8 +24,8 @@ from .data import Dataset, load_dataset
 from .discriminator import Discriminator
 from .errors import CheckpointError
 from .generator import Generator, ModelConfig
-from .losses import (CONTACT_SHARPNESS, d_logistic, foot_losses, foot_skate_per_sample, g_nonsaturating,
-                     path_length_penalty, r1_penalty)
+from .losses import (d_logistic, foot_losses, foot_skate_per_sample, g_nonsaturating, path_length_penalty,
+                     r1_penalty, soft_contacts)
 from .model import Model, topology_for
 from .motion import clip_to_bvh
 
@@ -259,7 +259,7 @@ class Trainer:
         if self.tcfg.d_contacts == "prob":
             j = self.skeleton.num_joints
             motion = motion.clone()
-            motion[:, j + 1:j + 3, 0] = torch.sigmoid(CONTACT_SHARPNESS * (motion[:, j + 1:j + 3, 0] - 0.5))
+            motion[:, j + 1:j + 3, 0] = soft_contacts(motion[:, j + 1:j + 3, 0])
         return self.D(motion)
 
     def foot_ramp(self) -> float:
