@@ -88,7 +88,8 @@ def cmd_train_encoder(args) -> int:
     from .train_encoder import EncoderTrainConfig, EncoderTrainer
 
     _threads(args)
-    ecfg = EncoderConfig(level=args.level, mask=args.mask)
+    widths = {k: v for k, v in (("reduce", args.reduce), ("hidden", args.hidden)) if v is not None}
+    ecfg = EncoderConfig(level=args.level, mask=args.mask, **widths)
     tcfg = EncoderTrainConfig(batch=args.batch, iters=args.iters, lr=args.lr, minutes=args.minutes or None,
                               seed=args.seed,
                               device=args.device, ckpt_every=args.ckpt_every, eval_every=args.eval_every,
@@ -98,6 +99,10 @@ def cmd_train_encoder(args) -> int:
     n = sum(p.numel() for p in tr.enc.parameters()) / 1e6
     print(f"training the encoder on {tr.device}: {len(tr.train)} train windows, {n:.2f} M params, mask "
           f"{tr.ecfg.mask}, generator {tr.model.path} (hash {tr.model.hash}), from iteration {tr.iteration}")
+    if tr.init_report and tr.init_report["fresh"]:
+        fresh = sorted({k.split(".")[0] for k in tr.init_report["fresh"]})
+        print(f"from {args.init}: {len(tr.init_report['copied'])} tensors copied; freshly initialised "
+              f"(shapes differ): {', '.join(fresh)}")
     tr.run()
     print(f"encoder: {tr.out / 'encoder.safetensors'} (iteration {tr.iteration}, test MPJPE "
           f"{tr.final_eval['test_mpjpe_cm']:.2f} cm)")
@@ -183,6 +188,10 @@ def register(sub) -> None:
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--lr", type=float, default=0.002)
     p.add_argument("--level", type=int, default=1, help="backbone level feeding the head (0 = coarsest)")
+    p.add_argument("--reduce", type=int, default=None,
+                   help="channels per entity after the 1x1 reduction (default 48)")
+    p.add_argument("--hidden", type=int, default=None,
+                   help="width of the shared trunk before the per-slot heads (default 512)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
     p.add_argument("--ckpt-every", type=int, default=250)

@@ -30,6 +30,31 @@ from .model import Model
 from .train import resolve_device
 
 
+def init_from(enc: torch.nn.Module, path, model) -> dict:
+    """Start ``enc`` from the encoder at ``path``: copy every tensor whose name and shape match.
+
+    The source may belong to another generator of the same shape, and its head may be narrower
+    or wider (other ``--reduce`` / ``--hidden``): those layers keep their fresh initialisation.
+    The backbone must fit whole (CheckpointError naming the first misfit otherwise).
+    -> {"copied": [names], "fresh": [names]}.
+    """
+    from .encoder import ENCODER_FORMAT
+
+    tensors, meta = load_checkpoint(path, model.device)
+    if meta.get("format") != ENCODER_FORMAT:
+        raise CheckpointError(f"{path}: not an encoder checkpoint (a generator? use it as --gen)")
+    src = unprefixed(tensors, "enc")
+    own = enc.state_dict()
+    copied = [k for k, v in own.items() if k in src and src[k].shape == v.shape]
+    misfit = [k for k in own if k.startswith("backbone.") and k not in copied]
+    if misfit:
+        got = tuple(src[misfit[0]].shape) if misfit[0] in src else "missing"
+        raise CheckpointError(f"{path}: no encoder weight fits this backbone (another generator shape, skeleton "
+                              f"or level?): {misfit[0]} is {got}, needs {tuple(own[misfit[0]].shape)}")
+    enc.load_state_dict({**own, **{k: src[k].to(own[k].dtype) for k in copied}})
+    return {"copied": copied, "fresh": [k for k in own if k not in copied]}
+
+
 @dataclass
 class EncoderTrainConfig:
     batch: int = 16
@@ -97,12 +122,11 @@ class EncoderTrainer:
         self.enc = build_encoder(self.model, self.ecfg)
         self.opt = torch.optim.Adam(self.enc.parameters(), lr=self.tcfg.lr, betas=(0.9, 0.99))
         self.iteration, self.elapsed = 0, 0.0
+        self.init_report: dict | None = None
         if state is not None:
             self._restore(*state)
-        elif init:  # start from another encoder's weights: fine-tune a plain one for a mask, or one
-            from .encoder import load_encoder  # trained for an earlier generator of the same shape
-
-            self.enc.load_state_dict(load_encoder(init, self.model, any_generator=True).state_dict())
+        elif init:  # start from another encoder's weights: fine-tune a plain one for a mask, one
+            self.init_report = init_from(self.enc, init, self.model)  # trained for an earlier generator, or widen its head
 
     # --- one iteration ---------------------------------------------------------------------------
     def lr_at(self) -> float:

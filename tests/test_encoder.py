@@ -137,6 +137,30 @@ def test_mismatched_generator_is_refused(setup, tmp_path):
     assert load_encoder(tmp_path / "enc2" / "encoder.safetensors", other).n_latent == 14  # now it belongs to `other`
 
 
+
+def test_init_widens_the_head_keeping_the_backbone(setup, tmp_path, capsys):
+    out = tmp_path / "wide"
+    assert main(["train-encoder", "--gen", str(setup["gen"]), "--data", str(setup["data"]), "--out", str(out),
+                 "--init", str(setup["enc"]), "--reduce", "24", "--hidden", "64", "--iters", "1", "--minutes", "0",
+                 "--batch", "4", "--device", "cpu", "--quiet"]) == 0
+    assert "freshly initialised (shapes differ): head_weight, reduce, reduce_act, trunk" in capsys.readouterr().out
+    start, wide = load_encoder(setup["enc"], setup["model"]), load_encoder(out / "encoder.safetensors", setup["model"])
+    assert (wide.cfg.reduce, wide.cfg.hidden) == (24, 64) and wide.head_weight.shape[-1] == 64
+    assert start.cfg.hidden != 64
+    from modi.train_encoder import init_from
+
+    fresh = build_encoder(setup["model"], EncoderConfig(reduce=24, hidden=64))
+    report = init_from(fresh, setup["enc"], setup["model"])
+    assert sorted({k.split(".")[0] for k in report["fresh"]}) == ["head_weight", "reduce", "reduce_act", "trunk"]
+    src = start.state_dict()
+    for name in report["copied"]:   # the backbone and the per-slot biases carry over exactly
+        assert torch.equal(fresh.state_dict()[name], src[name]), name
+    assert any(n.startswith("backbone.") for n in report["copied"]) and "head_bias" in report["copied"]
+    with pytest.raises(CheckpointError, match="no encoder weight fits"):
+        small = Model.load(Trainer(str(setup["data"]), str(tmp_path / "g3"), ModelConfig(width=0.125, latent_dim=16,
+                                   n_mlp=1), TrainConfig(iters=0, device="cpu"), progress=False).save())
+        init_from(build_encoder(small), setup["enc"], small)
+
 def _cli(setup, *argv):
     return main([*map(str, argv), "--gen", str(setup["gen"]), "--encoder", str(setup["enc"])])
 
