@@ -108,25 +108,43 @@ def cmd_directions(args) -> int:
             f"{k[:-6]} {float(dirs[k].normal @ dirs[k[:-6]].normal):.2f}" for k in ortho))
     for name, why in failed.items():
         print(f"{name:26s} not fitted: {why}")
+    if args.gradient:
+        from modi.evaluation.latent_eval import fit_gradient_directions
+
+        t = time.perf_counter()
+        grads = fit_gradient_directions(model, args.ckpt, list(dirs), n=args.n, seed=args.seed, ratio=args.ratio,
+                                        n_gradient=args.gradient_n, log=log)
+        for name, d in grads.items():
+            print(f"{name:26s} {d.val_accuracy:8.3f} {d.remaining_accuracy:9.3f}  (mean gradient of the smooth score "
+                  f"over {args.gradient_n} latents; cosine to the SVM normal "
+                  f"{float(d.normal @ dirs[d.attr].normal):.2f}; {time.perf_counter() - t:.0f} s)")
+        dirs.update(grads)
     if args.check:
         if GRAD not in dirs:
             raise ModiError(f"--check needs the {GRAD} direction, which could not be fitted")
-        _check_grad(args, model, dirs[GRAD], log)
+        twin = GRAD + ".grad"
+        if twin not in dirs and directions_path(args.ckpt).is_file():   # stored by an earlier --gradient
+            from modi.directions import load_directions
+
+            stored = load_directions(directions_path(args.ckpt)).get(twin)
+            if stored is not None and stored.metadata.get("params") == dirs[GRAD].metadata.get("params"):
+                dirs[twin] = stored
+        for name in (GRAD, twin):
+            if name in dirs:
+                _check_grad(args, model, name, dirs[name], log)
     return 0
 
 
-def _print_check(label: str, res: dict) -> None:
-    from modi.evaluation.latent_eval import GRAD
-
+def _print_check(name: str, label: str, res: dict) -> None:
     lo, hi = res["slots"]
-    print(f"check {GRAD} ({label}), r = {res['radius']:.2f}, W+ slots {lo}..{hi - 1}: rises monotonically for "
+    print(f"check {name} ({label}), r = {res['radius']:.2f}, W+ slots {lo}..{hi - 1}: rises monotonically for "
           f"{res['monotonic']:.0%} of {res['n']} fresh latents (7 steps in [-r, r]; no step falls by more than "
           f"{res['tol']:.3f}, last > first; strict {res['strict']:.0%}, 2x tolerance {res['loose']:.0%}); "
           f"bar 90%: {'PASS' if res['monotonic'] >= 0.9 else 'FAIL'}")
     print("  mean score per step: " + " ".join(f"{v:.3f}" for v in res["mean_scores"]))
 
 
-def _check_grad(args, model, d, log) -> None:
+def _check_grad(args, model, name, d, log) -> None:
     """The monotonic-lift check: at the calibrated edit setting (chosen on separate latents and
     stored with the direction), at the reference radius on all slots, and at any --radius given."""
     from modi.evaluation.latent_eval import GRAD, calibrate_edit, check_direction, store_edit_setting
@@ -135,21 +153,22 @@ def _check_grad(args, model, d, log) -> None:
     if args.radius is None:
         if "edit_slots" not in md or args.recalibrate:
             t = time.perf_counter()
-            log(f"calibrating the edit setting of {GRAD} on {args.calibrate_n} separate latents")
+            log(f"calibrating the edit setting of {name} on {args.calibrate_n} separate latents")
             calib = calibrate_edit(model, d, GRAD, n=args.calibrate_n)
-            d = store_edit_setting(args.ckpt, GRAD, calib)
+            d = store_edit_setting(args.ckpt, name, calib)
             md = d.metadata
-            print(f"calibrated edit setting: W+ slots {calib['slots'][0]}..{calib['slots'][1] - 1}, "
+            print(f"calibrated edit setting of {name}: W+ slots {calib['slots'][0]}..{calib['slots'][1] - 1}, "
                   f"r = {calib['radius']:.2f} (monotonic for {calib['monotonic']:.0%} of {calib['n']} calibration "
                   f"latents, mean rise {calib['rise']:.3f}; {time.perf_counter() - t:.0f} s; stored with the direction)")
             for hi, r, mono, rise in calib["grid"]:
                 log(f"  slots 0..{hi - 1} r {r:.2f}: monotonic {mono:.0%}, rise {rise:.3f}")
-        _print_check("calibrated setting", check_direction(model, d, GRAD, n=args.check_n, steps=7,
-                                                           slots=tuple(md["edit_slots"])))
+        _print_check(name, "calibrated setting", check_direction(model, d, GRAD, n=args.check_n, steps=7,
+                                                                 slots=tuple(md["edit_slots"])))
         r0 = md.get("edit_radius_r0", md.get("edit_radius"))
-        _print_check("reference radius, all slots", check_direction(model, d, GRAD, n=args.check_n, steps=7, radius=r0))
+        _print_check(name, "reference radius, all slots",
+                     check_direction(model, d, GRAD, n=args.check_n, steps=7, radius=r0))
     for r in args.radius or []:
-        _print_check("all slots", check_direction(model, d, GRAD, n=args.check_n, steps=7, radius=r))
+        _print_check(name, "all slots", check_direction(model, d, GRAD, n=args.check_n, steps=7, radius=r))
 
 
 def cmd_eval_clusters(args) -> int:
@@ -242,7 +261,12 @@ def register(sub) -> None:
     p.add_argument("--ratio", type=float, default=0.2, help="top/bottom fraction used for the SVM")
     p.add_argument("--orthogonalize", action="store_true", help="also store '<attr>.ortho' (orthogonal to the others)")
     p.add_argument("--force", action="store_true", help="ignore the cache")
-    p.add_argument("--check", action="store_true", help="monotonic-lift check of the grad direction")
+    p.add_argument("--gradient", action="store_true",
+                   help="also store '<attr>.grad' for attributes with a smooth twin (the gradual arm lift): the mean "
+                        "unit gradient of that twin through the generator, beside the SVM normal")
+    p.add_argument("--gradient-n", type=int, default=256, help="latents averaged for --gradient")
+    p.add_argument("--check", action="store_true",
+                   help="monotonic-lift check of the gradual-arm-lift direction (and of its .grad twin when stored)")
     p.add_argument("--check-n", type=int, default=100)
     p.add_argument("--radius", type=float, nargs="+", default=None,
                    help="check at these radii on all W+ slots instead of the calibrated setting")

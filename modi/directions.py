@@ -17,7 +17,7 @@ import numpy as np
 from modi.atomic import atomic_write_bytes
 from modi.errors import ModiError
 
-__all__ = ["Direction", "fit_direction", "orthogonalize", "cosine_matrix",
+__all__ = ["Direction", "fit_direction", "score_normal", "orthogonalize", "cosine_matrix",
            "save_directions", "load_directions"]
 
 _FORMAT = "modi-directions"
@@ -76,6 +76,42 @@ def fit_direction(latents, scores, ratio: float = 0.2, val_fraction: float = 0.3
     reference). Nothing is standardised; only the mean is subtracted internally and folded
     back into the offset, so n̂ and offset are in latent coordinates.
     """
+    w, s, split = _extreme_split(latents, scores, ratio, val_fraction, seed)
+    tr, va, y_tr, y_va = split["train"], split["val"], split["y_train"], split["y_val"]
+    coef, icpt = _fit_linear(w[tr], y_tr, method, c)
+    norm = np.linalg.norm(coef)
+    if not norm > 0:
+        raise ModiError("SVM returned a zero normal")
+    normal, offset = coef / norm, icpt / norm
+    return _direction(w, s, split, normal, offset, attr,
+                      {"ratio": ratio, "val_fraction": val_fraction, "seed": seed, "method": method, "C": c})
+
+
+def score_normal(latents, scores, normal, ratio: float = 0.2, val_fraction: float = 0.3, seed: int = 0,
+                 attr: str = "") -> Direction:
+    """A Direction for a given unit ``normal`` (D,) found some other way (e.g. from gradients),
+    measured like :func:`fit_direction`: the same extreme-sample split; the offset is the
+    threshold on n̂·w that best separates the training extremes; the same accuracies."""
+    w, s, split = _extreme_split(latents, scores, ratio, val_fraction, seed)
+    normal = np.asarray(normal, dtype=np.float64).ravel()
+    if normal.shape != (w.shape[1],) or not np.linalg.norm(normal) > 0:
+        raise ModiError(f"normal of shape {normal.shape} does not fit latents of dimension {w.shape[1]}")
+    normal = normal / np.linalg.norm(normal)
+    proj, y = w[split["train"]] @ normal, split["y_train"] > 0.5
+    order = np.argsort(proj, kind="stable")
+    # threshold between sorted[i-1] and sorted[i]: correct = lows below (i - positives among them) + highs above
+    pos_below = np.r_[0, np.cumsum(y[order])]
+    correct = (np.arange(len(y) + 1) - pos_below) + (y.sum() - pos_below)
+    i = int(np.argmax(correct))
+    ps = proj[order]
+    cut = ps[0] - 1.0 if i == 0 else ps[-1] + 1.0 if i == len(ps) else 0.5 * (ps[i - 1] + ps[i])
+    return _direction(w, s, split, normal, -float(cut), attr,
+                      {"ratio": ratio, "val_fraction": val_fraction, "seed": seed, "method": "given"})
+
+
+def _extreme_split(latents, scores, ratio: float, val_fraction: float, seed: int):
+    """Validate (N, D) latents and (N,) scores; the top/bottom ``ratio`` split into seeded
+    train/validation parts -> (w, s, {"train", "val", "mid" indices, "y_train", "y_val", "n"})."""
     w = np.asarray(latents, dtype=np.float64)
     s = np.asarray(scores, dtype=np.float64).reshape(-1)
     if w.ndim != 2 or len(w) != len(s):
@@ -100,24 +136,20 @@ def fit_direction(latents, scores, ratio: float = 0.2, val_fraction: float = 0.3
     va = np.concatenate([pos[:n_val], neg[:n_val]])
     y_tr = np.r_[np.ones(k - n_val), np.zeros(k - n_val)]
     y_va = np.r_[np.ones(n_val), np.zeros(n_val)]
+    return w, s, {"train": tr, "val": va, "mid": mid, "y_train": y_tr, "y_val": y_va, "n": n}
 
-    coef, icpt = _fit_linear(w[tr], y_tr, method, c)
-    norm = np.linalg.norm(coef)
-    if not norm > 0:
-        raise ModiError("SVM returned a zero normal")
-    normal, offset = coef / norm, icpt / norm
 
+def _direction(w, s, split, normal, offset: float, attr: str, meta: dict) -> Direction:
     def acc(idx, y):
         return float(np.mean((w[idx] @ normal + offset > 0) == (y > 0.5))) if len(idx) else float("nan")
 
-    midpoint = 0.5 * (s.min() + s.max())
+    mid, midpoint = split["mid"], 0.5 * (s.min() + s.max())
     return Direction(
-        normal=normal.astype(np.float32), offset=float(offset),
-        val_accuracy=acc(va, y_va), remaining_accuracy=acc(mid, s[mid] >= midpoint),
-        n_train=int(len(tr)), attr=attr,
-        metadata={"ratio": ratio, "val_fraction": val_fraction, "seed": seed,
-                  "method": method, "C": c, "n_samples": n, "score_midpoint": float(midpoint),
-                  "train_accuracy": acc(tr, y_tr)})
+        normal=np.asarray(normal, dtype=np.float32), offset=float(offset),
+        val_accuracy=acc(split["val"], split["y_val"]), remaining_accuracy=acc(mid, s[mid] >= midpoint),
+        n_train=int(len(split["train"])), attr=attr,
+        metadata={**meta, "n_samples": split["n"], "score_midpoint": float(midpoint),
+                  "train_accuracy": acc(split["train"], split["y_train"])})
 
 
 def orthogonalize(direction: Direction, others: Iterable[Direction | np.ndarray],

@@ -189,3 +189,24 @@ def test_registry_and_batch_shapes():
     assert A.score("root_speed", j[0], NAMES).shape == (1,)
     with pytest.raises(ModiError):
         A.score("nope", j, NAMES)
+
+
+
+def test_soft_arm_lift_twin_tracks_the_count():
+    """The smooth twin of the gradual arm lift equals the rise count as τ -> 0 (still windows count
+    as not rising in both), lies strictly inside (0, 1) for a wide τ, and has gradients."""
+    import torch
+    from modi.evaluation.gradient_direction import soft_gradual_right_arm_lift
+
+    theta = np.r_[np.linspace(0, np.radians(150), T // 2), np.full(T // 2, np.radians(150))]  # lift, then hold
+    wave = 0.8 + 0.6 * np.sin(np.linspace(0, 6 * np.pi, T))
+    j = np.concatenate([set_right_arm(still(), theta), set_right_arm(still(), wave), still()])
+    roles = A.JointRoles.from_names(NAMES)
+    exact = A.gradual_right_arm_lift(j, roles)
+    assert 0.3 < exact[0] < 0.7 and exact[2] == 0.0
+    x = torch.as_tensor(j).requires_grad_(True)
+    np.testing.assert_allclose(soft_gradual_right_arm_lift(x, roles, tau=1e-6).detach().numpy(), exact, atol=1e-9)
+    wide = soft_gradual_right_arm_lift(x, roles, tau=1.0)
+    assert ((wide > 0) & (wide < 1)).all()
+    wide.sum().backward()
+    assert torch.isfinite(x.grad).all() and x.grad[0].abs().sum() > 0

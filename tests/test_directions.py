@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from modi.directions import (Direction, cosine_matrix, fit_direction, load_directions,
-                             orthogonalize, save_directions)
+                             orthogonalize, save_directions, score_normal)
 from modi.errors import ModiError
 
 
@@ -27,6 +27,25 @@ def test_recovers_planted_direction(method):
     mid = d.metadata["score_midpoint"]
     assert abs(d.offset + mid) < 0.1 * (s.max() - s.min())
     assert np.mean((d.distance(w) > 0) == (s >= mid)) > 0.9
+
+
+def test_given_normal_is_measured_like_the_svm():
+    """score_normal: the true normal gets the best threshold on the training extremes as its offset
+    and SVM-grade accuracies on the same split; a random normal scores near chance."""
+    w, s, n_true = _planted(mean=3.0)
+    svm = fit_direction(w, s, attr="x")
+    given = score_normal(w, s, 2.0 * n_true, attr="x")
+    np.testing.assert_allclose(given.normal, n_true, atol=1e-6)
+    assert given.val_accuracy >= svm.val_accuracy - 0.01 and given.n_train == svm.n_train
+    assert abs(given.offset + svm.metadata["score_midpoint"]) < 0.1 * (s.max() - s.min())
+    proj = w[np.argsort(s)] @ n_true
+    k = len(s) // 5
+    assert np.mean(proj[-k:] + given.offset > 0) > 0.95 and np.mean(proj[:k] + given.offset < 0) > 0.95
+    other = np.random.default_rng(5).standard_normal(64)
+    other -= (other @ n_true) * n_true
+    assert score_normal(w, s, other).val_accuracy < 0.6
+    with pytest.raises(ModiError, match="does not fit"):
+        score_normal(w, s, np.ones(3))
 
 
 def test_direction_sign_follows_scores():

@@ -224,3 +224,42 @@ def test_slot_edits_and_calibration(tiny, capsys, tmp_path):
     np.testing.assert_array_equal(stored.normal, d.normal)
     res = check_direction(model, stored, attr, n=4, slots=tuple(stored.metadata["edit_slots"]))
     assert res["radius"] == best[1] and res["slots"] == calib["slots"]
+
+
+def test_gradient_direction_end_to_end(tiny, capsys, tmp_path):
+    """`modi directions --gradient --check`: '<attr>.grad' is the mean unit gradient of the smooth score
+    (it raises that score on average), measured like the SVM normal and checked beside it."""
+    from modi.evaluation.gradient_direction import mean_unit_gradient, soft_gradual_right_arm_lift
+    from modi.attributes import JointRoles
+
+    data, ckpt, _ = tiny
+    local = tmp_path / "g.safetensors"
+    local.write_bytes(ckpt.read_bytes())
+    grad = "gradual_right_arm_lift"
+    rc, out, err = _run(capsys, "directions", "--ckpt", local, "--n", 120, "--attr", grad, "--gradient",
+                        "--gradient-n", 8, "--check", "--check-n", 4, "--calibrate-n", 4)
+    assert rc == 0, err
+    dirs = load_directions(local.with_name("g.directions.safetensors"))
+    g = dirs[grad + ".grad"]
+    assert g.attr == grad and g.metadata["method"] == "gradient" and g.metadata["n_gradient"] == 8
+    assert g.metadata["params"] == dirs[grad].metadata["params"] and 0 <= g.val_accuracy <= 1
+    assert np.linalg.norm(g.normal) == pytest.approx(1.0, abs=1e-5) and "edit_slots" in g.metadata
+    assert f"check {grad}.grad (calibrated setting)" in out and f"check {grad} (calibrated setting)" in out
+    model = Model.load(local)
+    np.testing.assert_allclose(g.normal, mean_unit_gradient(model, grad, n=8), atol=1e-6)
+    # a small step along it raises the smooth score of the latents it was averaged over, on average
+    roles = JointRoles.from_names(model.skeleton.names)
+    from modi.evaluation.gradient_direction import GRADIENT_SEED
+    w = model.sample_w(GRADIENT_SEED + np.arange(8), 1.0)
+    n_hat = torch.as_tensor(g.normal)
+
+    def soft(x):
+        rep = model.normalizer.denormalize(model.G.synthesis(model.G.broadcast(x)))
+        from modi.motion import representation_to_joints
+        return soft_gradual_right_arm_lift(representation_to_joints(rep, model.skeleton), roles)
+
+    with torch.no_grad():
+        assert float((soft(w + 0.05 * n_hat) - soft(w - 0.05 * n_hat)).mean()) > 0
+    # a later --check finds the stored twin without --gradient
+    rc, out, _ = _run(capsys, "directions", "--ckpt", local, "--n", 120, "--attr", grad, "--check", "--check-n", 4)
+    assert rc == 0 and f"check {grad}.grad (calibrated setting)" in out

@@ -109,12 +109,7 @@ def fit_directions(model, ckpt, attrs=None, n: int = 10000, seed: int = 0, ratio
             except ModiError as exc:
                 failed[a] = str(exc)
                 continue
-            dist = d.distance(wn)
-            d.metadata.update(params=params, score_mean=float(s.mean()), score_std=float(s.std()),
-                              score_min=float(s.min()), score_max=float(s.max()),
-                              edit_radius=float(2 * max(abs(dist[np.argmin(s)]), abs(dist[np.argmax(s)]))),
-                              distance_std=float(dist.std()))
-            cached[a] = d
+            cached[a] = _describe(d, wn, s, params)
     ok = [a for a in attrs if a in cached]
     out = {a: cached[a] for a in ok}
     if ortho and len(ok) > 1:
@@ -124,6 +119,45 @@ def fit_directions(model, ckpt, attrs=None, n: int = 10000, seed: int = 0, ratio
     if out and (todo or ortho):
         save_directions(path, {**keep, **out})
     return out, not synthesised, failed
+
+
+def _describe(d: Direction, w: np.ndarray, s: np.ndarray, params: dict) -> Direction:
+    """Store the fitting params, score statistics and the reference edit radius (2·max distance of
+    the min/max-score samples to the boundary) in ``d.metadata``."""
+    dist = d.distance(w)
+    d.metadata.update(params=params, score_mean=float(s.mean()), score_std=float(s.std()),
+                      score_min=float(s.min()), score_max=float(s.max()),
+                      edit_radius=float(2 * max(abs(dist[np.argmin(s)]), abs(dist[np.argmax(s)]))),
+                      distance_std=float(dist.std()))
+    return d
+
+
+def fit_gradient_directions(model, ckpt, attrs=None, n: int = 10000, seed: int = 0, ratio: float = 0.2,
+                            n_gradient: int = 256, log=None) -> dict[str, Direction]:
+    """'<attr>.grad' for each requested attribute with a smooth twin (modi.evaluation.gradient_direction):
+    the mean unit gradient over ``n_gradient`` latents, measured on the SVM's fitting latents and
+    cached scores (run :func:`fit_directions` with the same n/seed first) and stored in the same file."""
+    from modi.evaluation.gradient_direction import SUFFIX, SURROGATES, gradient_direction
+
+    log = log or (lambda s: None)
+    names = [a for a in _canonical(attrs) if a in SURROGATES]
+    if not names:
+        return {}
+    params = {"ckpt_hash": model.hash, "n": int(n), "seed": int(seed), "ratio": float(ratio),
+              "space": "W", "truncation": 1.0}
+    scores = _load_scores(scores_path(ckpt), {k: v for k, v in params.items() if k != "ratio"})
+    missing = [a for a in names if a not in scores]
+    if missing:
+        raise ModiError(f"no cached scores of {missing} for n={n}, seed={seed}: fit the SVM directions first")
+    wn = model.sample_w(seed * 10_000_000 + np.arange(n), 1.0).cpu().numpy().astype(np.float64)
+    out = {}
+    for a in names:
+        log(f"mean gradient of the smooth {a} over {n_gradient} latents")
+        out[a + SUFFIX] = _describe(gradient_direction(model, a, wn, scores[a], n=n_gradient, ratio=ratio, seed=seed),
+                                    wn, scores[a], params)
+    path = directions_path(ckpt)
+    save_directions(path, {**(load_directions(path) if path.is_file() else {}), **out})
+    return out
 
 
 def edit_scores(model, w: torch.Tensor, direction: Direction, attr: str, radius: float, steps: int = 7,
