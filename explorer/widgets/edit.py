@@ -22,9 +22,15 @@ SHORT = {
 NEUTRAL, POSITIVE, NEGATIVE = (np.array(c) for c in ((0.22, 0.24, 0.28), (0.95, 0.28, 0.25), (0.25, 0.5, 0.95)))
 
 
+VARIANTS = {".ortho": " (orth)", ".grad": " (grad)"}   # '<attr>.ortho' orthogonalised, '<attr>.grad' gradient
+
+
 def short_name(name: str) -> str:
-    base, ortho = (name[:-6], True) if name.endswith(".ortho") else (name, False)
-    return SHORT.get(base, base.replace("_", " ")) + (" (orth)" if ortho else "")
+    base, tag = name, ""
+    for suffix, label in VARIANTS.items():
+        if name.endswith(suffix):
+            base, tag = name[:-len(suffix)], label
+    return SHORT.get(base, base.replace("_", " ")) + tag
 
 
 def _progress(ui: UI, kind: str) -> bool:

@@ -289,3 +289,19 @@ def test_direction_set_offers_the_calibrated_slot_range(tmp_path):
                            "root_speed": direction({}), "crouch_depth": direction({"edit_slots": "bad"})})
     d = load_direction_set(path, latent_dim=8)
     assert d.suggested_slots == {"hand_height": [0, 7]} and d.radius["hand_height"] == 4.0
+
+
+def test_variant_directions_score_their_base_attribute_and_read_as_such(tmp_path):
+    """'<attr>.grad' and '<attr>.ortho' score their base attribute and carry a short tag in the panel."""
+    from modi.directions import Direction, save_directions
+    from explorer.edits import load_direction_set
+    from explorer.widgets.edit import short_name
+
+    n = np.eye(8, dtype=np.float32)
+    save_directions(tmp_path / "x.directions.safetensors", {
+        "gradual_right_arm_lift": Direction(n[0], 0.0, 0.7, 0.6, 10, attr="gradual_right_arm_lift"),
+        "gradual_right_arm_lift.grad": Direction(n[1], 0.0, 0.6, 0.6, 10, attr="gradual_right_arm_lift"),
+        "hand_height.ortho": Direction(n[2], 0.0, 0.9, 0.8, 10, attr="hand_height")})
+    d = load_direction_set(tmp_path / "x.directions.safetensors", latent_dim=8)
+    assert d.attrs["gradual_right_arm_lift.grad"] == "gradual_right_arm_lift"
+    assert [short_name(k) for k in d.names] == ["R arm lift", "R arm lift (grad)", "hand height (orth)"]
