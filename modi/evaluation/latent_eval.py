@@ -65,6 +65,21 @@ def _save_scores(path: Path, params: dict, scores: dict[str, np.ndarray]) -> Non
         np.savez(tmp, params=np.array(json.dumps(params)), **scores)
 
 
+def _fit_params(model, n: int, seed: int, ratio: float) -> dict:
+    """What a cached direction was fitted with (its scores share all but the ratio)."""
+    return {"ckpt_hash": model.hash, "n": int(n), "seed": int(seed), "ratio": float(ratio),
+            "space": "W", "truncation": 1.0}
+
+
+def _score_params(params: dict) -> dict:
+    return {k: v for k, v in params.items() if k != "ratio"}
+
+
+def _fitting_latents(model, n: int, seed: int) -> torch.Tensor:
+    """W (n, D) of the fitting seeds seed·10⁷ + [0, n), ψ = 1."""
+    return model.sample_w(seed * 10_000_000 + np.arange(n), 1.0)
+
+
 def fit_directions(model, ckpt, attrs=None, n: int = 10000, seed: int = 0, ratio: float = 0.2,
                    ortho: bool = False, force: bool = False, log=None) -> tuple[dict[str, Direction], bool, dict]:
     """Fit (or reuse from ``<ckpt stem>.directions.safetensors``) one direction per attribute.
@@ -79,8 +94,7 @@ def fit_directions(model, ckpt, attrs=None, n: int = 10000, seed: int = 0, ratio
     """
     log = log or (lambda s: None)
     attrs = _canonical(attrs)
-    params = {"ckpt_hash": model.hash, "n": int(n), "seed": int(seed), "ratio": float(ratio),
-              "space": "W", "truncation": 1.0}
+    params = _fit_params(model, n, seed, ratio)
     path = directions_path(ckpt)
     cached: dict[str, Direction] = {}
     if path.is_file() and not force:
@@ -93,8 +107,8 @@ def fit_directions(model, ckpt, attrs=None, n: int = 10000, seed: int = 0, ratio
     failed: dict[str, str] = {}
     synthesised = False
     if todo:
-        w = model.sample_w(seed * 10_000_000 + np.arange(n), 1.0)
-        sparams = {k: v for k, v in params.items() if k != "ratio"}
+        w = _fitting_latents(model, n, seed)
+        sparams = _score_params(params)
         scores = {} if force else _load_scores(scores_path(ckpt), sparams)
         if any(a not in scores for a in todo):
             log(f"sampling {n} latents and scoring {len(ATTRIBUTES)} attributes")
@@ -143,13 +157,12 @@ def fit_gradient_directions(model, ckpt, attrs=None, n: int = 10000, seed: int =
     names = [a for a in _canonical(attrs) if a in SURROGATES]
     if not names:
         return {}
-    params = {"ckpt_hash": model.hash, "n": int(n), "seed": int(seed), "ratio": float(ratio),
-              "space": "W", "truncation": 1.0}
-    scores = _load_scores(scores_path(ckpt), {k: v for k, v in params.items() if k != "ratio"})
+    params = _fit_params(model, n, seed, ratio)
+    scores = _load_scores(scores_path(ckpt), _score_params(params))
     missing = [a for a in names if a not in scores]
     if missing:
         raise ModiError(f"no cached scores of {missing} for n={n}, seed={seed}: fit the SVM directions first")
-    wn = model.sample_w(seed * 10_000_000 + np.arange(n), 1.0).cpu().numpy().astype(np.float64)
+    wn = _fitting_latents(model, n, seed).cpu().numpy().astype(np.float64)
     out = {}
     for a in names:
         log(f"mean gradient of the smooth {a} over {n_gradient} latents")
