@@ -57,6 +57,7 @@ class ImportResult:
     encoder: str = ""  # the encoder file used
     note: str = ""  # why the fallback was taken, etc.
     seconds: float = 0.0
+    fit: dict | None = None  # how closely G(W+) matches the window (see fit_errors)
 
 
 class ClipCache:
@@ -210,6 +211,19 @@ def optimise(model, raw: np.ndarray, steps: int = OPT_STEPS, chunk: int = OPT_CH
             w = optimize_wplus(model, x, steps=size, lr=lr, init=w, batch=1)
         done += size
     return w[0].detach().cpu().numpy().astype(np.float32)
+
+
+def fit_errors(model, raw: np.ndarray, w_plus: np.ndarray) -> dict:
+    """How closely G(W+) reproduces the rebased window raw (E, 4, 64): mean joint error in cm with
+    the root aligned per frame (the pose) and without (the pose plus the trajectory), and the mean
+    joint-rotation error in degrees (modi.inversion.pose_errors)."""
+    import torch
+    from modi.inversion import pose_errors
+
+    rec = model.synthesize_raw(torch.as_tensor(w_plus)[None])
+    err = pose_errors(rec, torch.as_tensor(raw)[None], model.skeleton)
+    return {"pose_cm": float(err["mpjpe_cm"][0]), "global_cm": float(err["mpjpe_global_cm"][0]),
+            "rot_deg": float(err["rot_deg"][0])}
 
 
 def encode_window(model, raw: np.ndarray, method: str, enc_cache: EncoderCache, encoder_path: str | None = None,

@@ -234,7 +234,7 @@ class Session:
     def import_clip(self, payload: dict, ctx):
         """Read a BVH, cut the window, encode it (payload: path, start, method, encoder, steps,
         encode=False to only read the clip's length)."""
-        from .imports import ImportResult, encode_window
+        from .imports import ImportResult, encode_window, fit_errors
 
         model = self.require_model()
         ctx.tag = model.hash
@@ -250,8 +250,9 @@ class Session:
             cancelled=ctx.cancelled)
         if w is None:
             return cancelled_marker()
+        seconds = time.perf_counter() - t0
         self.clips.original(model, payload["path"], start)  # warm: the motion job shows it next
-        return ImportResult(info, start, w, method, file, note, time.perf_counter() - t0)
+        return ImportResult(info, start, w, method, file, note, seconds, fit_errors(model, raw, w))
 
     def curve(self, payload: dict, ctx) -> dict:
         """Response curve of one direction around the shown motion (see explorer.edits)."""

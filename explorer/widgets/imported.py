@@ -57,5 +57,14 @@ def draw(ui: UI) -> None:
     imgui.same_line()
     if imgui.small_button("clear##imp"):
         ctl.clear_import()
-    if ctl.last_import is not None and ctl.last_import.note:
-        dim_wrapped(ctl.last_import.note)
+    last = ctl.last_import
+    if last is not None and last.fit is not None and last.info.path == im.path and last.start == im.window_start:
+        f = last.fit
+        dim_wrapped(f"fit: {f['pose_cm']:.1f} cm pose, {f['global_cm']:.1f} cm with the path, {f['rot_deg']:.1f} deg "
+            f"(by {last.method}; read and encoded in {last.seconds * 1000:.0f} ms)")
+        record(ui, "import_fit")
+        tip("Mean joint error of the reconstruction against the original window: root-aligned per frame "
+            "(the pose), and in world space (pose and trajectory); mean joint-rotation error. The encoder is "
+            "fast and approximate; 'optimisation' in Files & export fits closer, taking seconds.")
+    if last is not None and last.note:
+        dim_wrapped(last.note)

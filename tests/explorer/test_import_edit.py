@@ -88,6 +88,13 @@ def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
     want = invert(model, torch.as_tensor(raw)[None], load_encoder(tiny_encoder, model))[0].numpy()
     np.testing.assert_array_equal(wp, want)
     assert ctl.state.psi == 1.0 and np.array_equal(ctl.motion.w_plus[0], wp)
+    # the fit readout: G(W+) against the window
+    from modi.inversion import pose_errors
+    fit = ctl.last_import.fit
+    want_err = pose_errors(model.synthesize_raw(torch.as_tensor(wp)[None]), torch.as_tensor(raw)[None], model.skeleton)
+    assert fit["pose_cm"] == pytest.approx(float(want_err["mpjpe_cm"][0]), rel=1e-6)
+    assert fit["global_cm"] == pytest.approx(float(want_err["mpjpe_global_cm"][0]), rel=1e-6)
+    assert fit["pose_cm"] > 0 and fit["rot_deg"] > 0
     # reconstruction + the original beside it, both 64 frames, finite
     mo = ctl.motion
     assert mo.roles == ["main", "original"] and mo.joints.shape[:2] == (2, 64) and np.isfinite(mo.joints).all()
