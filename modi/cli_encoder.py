@@ -88,7 +88,7 @@ def cmd_train_encoder(args) -> int:
     from .train_encoder import EncoderTrainConfig, EncoderTrainer
 
     _threads(args)
-    widths = {k: v for k, v in (("reduce", args.reduce), ("hidden", args.hidden)) if v is not None}
+    widths = {k: v for k, v in (("reduce", args.reduce), ("hidden", args.hidden), ("fine", args.fine)) if v is not None}
     ecfg = EncoderConfig(level=args.level, mask=args.mask, **widths)
     tcfg = EncoderTrainConfig(batch=args.batch, iters=args.iters, lr=args.lr, minutes=args.minutes or None,
                               seed=args.seed,
@@ -102,7 +102,7 @@ def cmd_train_encoder(args) -> int:
     if tr.init_report and tr.init_report["fresh"]:
         fresh = sorted({k.split(".")[0] for k in tr.init_report["fresh"]})
         print(f"from {args.init}: {len(tr.init_report['copied'])} tensors copied; freshly initialised "
-              f"(shapes differ): {', '.join(fresh)}")
+              f"(absent there or of another shape): {', '.join(fresh)}")
     tr.run()
     print(f"encoder: {tr.out / 'encoder.safetensors'} (iteration {tr.iteration}, test MPJPE "
           f"{tr.final_eval['test_mpjpe_cm']:.2f} cm)")
@@ -192,6 +192,9 @@ def register(sub) -> None:
                    help="channels per entity after the 1x1 reduction (default 48)")
     p.add_argument("--hidden", type=int, default=None,
                    help="width of the shared trunk before the per-slot heads (default 512)")
+    p.add_argument("--fine", type=int, default=None,
+                   help="finer backbone levels whose features also feed the trunk (default 0); their weights "
+                        "start at zero, so --init from a plain encoder starts from its function")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
     p.add_argument("--ckpt-every", type=int, default=250)

@@ -28,7 +28,7 @@ from .errors import CheckpointError
 from .generator import ModelConfig
 from .losses import CONTACT_SHARPNESS
 from .motion import rebase_window, representation_to_joints
-from .nn.layers import EqualLinear, FusedLeakyReLU
+from .nn.layers import EqualLinear, FusedLeakyReLU, fused_leaky_relu
 from .nn.skeleton_conv import EntityLinear
 
 ENCODER_FORMAT = "modi-encoder/1"
@@ -39,6 +39,8 @@ class EncoderConfig:
     level: int = 1        # hierarchy level whose features feed the head (0 = coarsest)
     reduce: int = 48      # channels after the per-entity 1x1 reduction
     hidden: int = 512     # shared trunk width
+    fine: int = 0         # finer levels (level+1 .. level+fine) whose features also feed the trunk
+    fine_reduce: int = 32  # their channels after the 1x1 reduction (then pooled to the level's frames)
     mask: str = "none"    # training mask: none | prefix:N | inbetween:N (N or A-B, frames)
 
     @classmethod
@@ -103,9 +105,20 @@ class Encoder(nn.Module):
         ch = gcfg.level_channels()[self.cfg.level]  # the block into level l outputs chans[l]
         ent = topology[self.cfg.level].n_entities
         frames = gcfg.frames // 2 ** (n_levels - 1 - self.cfg.level)
-        self.reduce = EntityLinear(ch, self.cfg.reduce, ent, shared=gcfg.arch == "non-skeleton")
+        shared = gcfg.arch == "non-skeleton"
+        self.reduce = EntityLinear(ch, self.cfg.reduce, ent, shared=shared)
         self.reduce_act = FusedLeakyReLU(self.cfg.reduce)
         self.trunk = EqualLinear(self.cfg.reduce * ent * frames, self.cfg.hidden, activation=True)
+        self.fine_levels = list(range(self.cfg.level + 1, min(n_levels, self.cfg.level + 1 + self.cfg.fine)))
+        self.frames = frames
+        if self.fine_levels:
+            self.fine_reduce = nn.ModuleList(
+                EntityLinear(gcfg.level_channels()[lv], self.cfg.fine_reduce, topology[lv].n_entities, shared=shared)
+                for lv in self.fine_levels)
+            self.fine_act = nn.ModuleList(FusedLeakyReLU(self.cfg.fine_reduce) for _ in self.fine_levels)
+            dims = sum(self.cfg.fine_reduce * topology[lv].n_entities * frames for lv in self.fine_levels)
+            self.fine_trunk = EqualLinear(dims, self.cfg.hidden, bias=False)
+            nn.init.zeros_(self.fine_trunk.weight)  # starts as the plain encoder (e.g. one --init copies)
         d = gcfg.latent_dim
         self.n_latent = n_latent
         self.head_weight = nn.Parameter(torch.zeros(n_latent, d, self.cfg.hidden))
@@ -117,10 +130,27 @@ class Encoder(nn.Module):
         if mask is None:
             mask = x.new_ones(x.shape[0], x.shape[-1])
         m = mask.to(x.dtype)[:, None, None, :].expand(-1, x.shape[1], 1, -1)
-        h = self.backbone(torch.cat([x * m, m], dim=2))[-1]
-        h = self.trunk(self.reduce_act(self.reduce(h)).flatten(1))
+        feats = self.backbone(torch.cat([x * m, m], dim=2))
+        coarse = self.reduce_act(self.reduce(feats[-1])).flatten(1)
+        if not self.fine_levels:
+            h = self.trunk(coarse)
+        else:  # the finer levels join the trunk before its activation
+            t = self.trunk
+            pre = F.linear(coarse, t.weight) * t.scale + self.fine_trunk(self._fine_features(feats))
+            h = fused_leaky_relu(pre, t.bias * t.lr_mul, channel_dim=-1)
         offset = F.linear(h * self.head_scale, self.head_weight.flatten(0, 1)).view(-1, *self.head_bias.shape)
         return self.w_avg + offset + self.head_bias
+
+
+    def _fine_features(self, feats: list) -> torch.Tensor:
+        """Finer levels' features (finest first in ``feats``), reduced and average-pooled in time to the
+        head level's frame count -> (B, Σ fine_reduce · E_l · frames)."""
+        out = []
+        for lv, red, act in zip(self.fine_levels, self.fine_reduce, self.fine_act):
+            f = act(red(feats[len(feats) - 1 - (lv - self.cfg.level)]))   # (B, E_l, C, T_l)
+            b, e, c, t = f.shape
+            out.append(f.reshape(b, e, c, self.frames, t // self.frames).mean(-1).flatten(1))
+        return torch.cat(out, dim=1)
 
 
 def build_encoder(model, cfg: EncoderConfig | None = None) -> Encoder:

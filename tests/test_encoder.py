@@ -143,7 +143,7 @@ def test_init_widens_the_head_keeping_the_backbone(setup, tmp_path, capsys):
     assert main(["train-encoder", "--gen", str(setup["gen"]), "--data", str(setup["data"]), "--out", str(out),
                  "--init", str(setup["enc"]), "--reduce", "24", "--hidden", "64", "--iters", "1", "--minutes", "0",
                  "--batch", "4", "--device", "cpu", "--quiet"]) == 0
-    assert "freshly initialised (shapes differ): head_weight, reduce, reduce_act, trunk" in capsys.readouterr().out
+    assert "freshly initialised (absent there or of another shape): head_weight, reduce, reduce_act, trunk" in capsys.readouterr().out
     start, wide = load_encoder(setup["enc"], setup["model"]), load_encoder(out / "encoder.safetensors", setup["model"])
     assert (wide.cfg.reduce, wide.cfg.hidden) == (24, 64) and wide.head_weight.shape[-1] == 64
     assert start.cfg.hidden != 64
@@ -156,6 +156,19 @@ def test_init_widens_the_head_keeping_the_backbone(setup, tmp_path, capsys):
     for name in report["copied"]:   # the backbone and the per-slot biases carry over exactly
         assert torch.equal(fresh.state_dict()[name], src[name]), name
     assert any(n.startswith("backbone.") for n in report["copied"]) and "head_bias" in report["copied"]
+    # finer levels join the trunk at zero: an encoder started from a plain one computes the same W+
+    fine = build_encoder(setup["model"], EncoderConfig(fine=2))
+    report = init_from(fine, setup["enc"], setup["model"])
+    assert fine.fine_levels == [2, 3] and all(k.startswith("fine_") for k in report["fresh"])
+    from modi.data import load_dataset
+
+    raw = torch.as_tensor(load_dataset(setup["data"]).train[:3])
+    np.testing.assert_allclose(invert(setup["model"], raw, fine).numpy(), invert(setup["model"], raw, start).numpy(),
+                               atol=1e-6)
+    fine.requires_grad_(True)
+    out = fine(torch.randn(2, raw.shape[1], raw.shape[2], 64))
+    out.square().sum().backward()
+    assert fine.fine_trunk.weight.grad.abs().sum() > 0   # the zero weights learn
     with pytest.raises(CheckpointError, match="no encoder weight fits"):
         small = Model.load(Trainer(str(setup["data"]), str(tmp_path / "g3"), ModelConfig(width=0.125, latent_dim=16,
                                    n_mlp=1), TrainConfig(iters=0, device="cpu"), progress=False).save())
