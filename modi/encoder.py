@@ -4,6 +4,9 @@ The trunk is the discriminator backbone (skeleton-aware residual down blocks, th
 synthesis network) cut at a coarse level (default level 1: 128 ch x 6 entities x 8 frames for
 the real data). A small head (per-entity 1x1 reduction, one shared linear, one linear per W+
 slot) predicts offsets from w̄, zero-initialised so an untrained encoder returns w̄ exactly.
+With ``fine`` > 0 the features of that many finer levels (more entities, more frames: the
+hands and feet apart from the arms and legs) also feed the trunk, through weights that start
+at zero.
 
 The encoder reads the normalised motion with masked frames zeroed plus one extra input feature,
 the mask itself (1 = known frame), so a zeroed frame is never confused with the mean pose.
