@@ -112,7 +112,10 @@ class Encoder(nn.Module):
         self.reduce = EntityLinear(ch, self.cfg.reduce, ent, shared=shared)
         self.reduce_act = FusedLeakyReLU(self.cfg.reduce)
         self.trunk = EqualLinear(self.cfg.reduce * ent * frames, self.cfg.hidden, activation=True)
-        self.fine_levels = list(range(self.cfg.level + 1, min(n_levels, self.cfg.level + 1 + self.cfg.fine)))
+        if not 0 <= self.cfg.fine < n_levels - self.cfg.level:
+            raise ValueError(f"encoder fine levels must lie in 0..{n_levels - 1 - self.cfg.level} above level "
+                             f"{self.cfg.level}, got {self.cfg.fine}")
+        self.fine_levels = list(range(self.cfg.level + 1, self.cfg.level + 1 + self.cfg.fine))
         self.frames = frames
         if self.fine_levels:
             self.fine_reduce = nn.ModuleList(

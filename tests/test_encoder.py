@@ -169,6 +169,8 @@ def test_init_widens_the_head_keeping_the_backbone(setup, tmp_path, capsys):
     out = fine(torch.randn(2, raw.shape[1], raw.shape[2], 64))
     out.square().sum().backward()
     assert fine.fine_trunk.weight.grad.abs().sum() > 0   # the zero weights learn
+    with pytest.raises(ValueError, match="fine levels must lie in 0..3"):
+        build_encoder(setup["model"], EncoderConfig(fine=4))
     with pytest.raises(CheckpointError, match="no encoder weight fits"):
         small = Model.load(Trainer(str(setup["data"]), str(tmp_path / "g3"), ModelConfig(width=0.125, latent_dim=16,
                                    n_mlp=1), TrainConfig(iters=0, device="cpu"), progress=False).save())
