@@ -38,8 +38,6 @@ def init_from(enc: torch.nn.Module, path, model) -> dict:
     The backbone must fit whole (CheckpointError naming the first misfit otherwise).
     -> {"copied": [names], "fresh": [names]}.
     """
-    from .encoder import ENCODER_FORMAT
-
     tensors, meta = load_checkpoint(path, model.device)
     if meta.get("format") != ENCODER_FORMAT:
         raise CheckpointError(f"{path}: not an encoder checkpoint (a generator? use it as --gen)")
