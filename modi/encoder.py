@@ -138,15 +138,13 @@ class Encoder(nn.Module):
         m = mask.to(x.dtype)[:, None, None, :].expand(-1, x.shape[1], 1, -1)
         feats = self.backbone(torch.cat([x * m, m], dim=2))
         coarse = self.reduce_act(self.reduce(feats[-1])).flatten(1)
-        if not self.fine_levels:
-            h = self.trunk(coarse)
-        else:  # the finer levels join the trunk before its activation
-            t = self.trunk
-            pre = F.linear(coarse, t.weight) * t.scale + self.fine_trunk(self._fine_features(feats))
-            h = fused_leaky_relu(pre, t.bias * t.lr_mul, channel_dim=-1)
+        t = self.trunk  # EqualLinear with its activation, opened so the finer levels join before it
+        pre = F.linear(coarse, t.weight) * t.scale
+        if self.fine_levels:
+            pre = pre + self.fine_trunk(self._fine_features(feats))
+        h = fused_leaky_relu(pre, t.bias * t.lr_mul, channel_dim=-1)
         offset = F.linear(h * self.head_scale, self.head_weight.flatten(0, 1)).view(-1, *self.head_bias.shape)
         return self.w_avg + offset + self.head_bias
-
 
     def _fine_features(self, feats: list) -> torch.Tensor:
         """Finer levels' features (finest first in ``feats``), reduced and average-pooled in time to the
@@ -200,12 +198,18 @@ def save_encoder(path, enc: Encoder, model, extra_tensors: dict | None = None, e
     save_checkpoint(path, tensors, {**encoder_meta(enc, model), **(extra_meta or {})})
 
 
+def read_encoder_file(path, device) -> tuple[dict, dict]:
+    """(tensors, meta) of an encoder checkpoint; CheckpointError for any other file."""
+    tensors, meta = load_checkpoint(path, device)
+    if meta.get("format") != ENCODER_FORMAT:
+        raise CheckpointError(f"{path}: not an encoder checkpoint (a generator? use it as --gen)")
+    return tensors, meta
+
+
 def load_encoder(path, model, any_generator: bool = False) -> Encoder:
     """Load an encoder checkpoint for ``model`` (CheckpointError if it belongs to another generator,
     unless ``any_generator``: starting weights for training against a generator of the same shape)."""
-    tensors, meta = load_checkpoint(path, model.device)
-    if meta.get("format") != ENCODER_FORMAT:
-        raise CheckpointError(f"{path}: not an encoder checkpoint (a generator? use it as --gen)")
+    tensors, meta = read_encoder_file(path, model.device)
     if not any_generator:
         check_generator(meta, model, path)
     enc = build_encoder(model, EncoderConfig.from_dict(meta["encoder"]))

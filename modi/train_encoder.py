@@ -24,7 +24,7 @@ from tqdm import tqdm
 from .checkpoint import load_checkpoint, optimizer_from_flat, optimizer_to_flat, unprefixed
 from .data import Dataset, load_dataset
 from .encoder import (ENCODER_FORMAT, EncoderConfig, build_encoder, check_generator, encoder_losses, parse_mask,
-                      sample_mask, save_encoder)
+                      read_encoder_file, sample_mask, save_encoder)
 from .errors import CheckpointError, DataError
 from .model import Model
 from .train import resolve_device
@@ -38,10 +38,7 @@ def init_from(enc: torch.nn.Module, path, model) -> dict:
     The backbone must fit whole (CheckpointError naming the first misfit otherwise).
     -> {"copied": [names], "fresh": [names]}.
     """
-    tensors, meta = load_checkpoint(path, model.device)
-    if meta.get("format") != ENCODER_FORMAT:
-        raise CheckpointError(f"{path}: not an encoder checkpoint (a generator? use it as --gen)")
-    src = unprefixed(tensors, "enc")
+    src = unprefixed(read_encoder_file(path, model.device)[0], "enc")
     own = enc.state_dict()
     copied = [k for k, v in own.items() if k in src and src[k].shape == v.shape]
     misfit = [k for k in own if k.startswith("backbone.") and k not in copied]
