@@ -9,6 +9,9 @@ linear), so no 64-frame limit shows. Shorter clips are padded by holding the las
 Masked tasks run window after window from the left, each window conditioned on what is known
 so far; the frames given by the user are copied exactly and the generated frames are offset so
 that pose and velocity continue across each seam (a C1 correction decaying over 16 frames).
+With an encoder trained without masks (the shipped one) each window is read two ways, masked
+and with the unknown frames filled, and the reading that joins the known frames more smoothly
+is kept (``_candidates``).
 
     clip = load_clip("walk.bvh", model)
     out = complete(model, encoder, clip, prefix=20)       # out.quats[:20] == clip.quats[:20]
@@ -80,6 +83,38 @@ def _generate(model, encoder, windows: np.ndarray, masks=None, optimize: int = 0
     else:
         w = invert(model, x, encoder, m)
     return model.synthesize_raw(w).cpu().double().numpy()
+
+
+def _sees_masks(encoder) -> bool:
+    """Whether ``encoder`` was trained on masked inputs (``None``: the shipped one, trained without)."""
+    return encoder is not None and parse_mask(encoder.cfg.mask)[0] != "none"
+
+
+def _candidates(model, encoder, windows: np.ndarray, masks: np.ndarray,
+                filled: np.ndarray | None = None) -> list[np.ndarray]:
+    """Generated versions (N, E, 4, 64) of partly known windows (N, E, 4, 64) + masks (N, 64), one
+    per way of reading them.
+
+    The encoder always reads the known frames with the unknown ones zeroed and flagged by the
+    mask. An encoder trained without masks has never seen that and tends to pull the unknown
+    frames towards the mean pose (a still character lurches into motion at the cut), so it also
+    reads the whole window with its unknown frames filled plausibly (``filled``, default
+    ``windows`` as the caller filled them: the last pose held, or a slerp across a gap); that
+    reading in turn can stop a fast motion too sharply. The callers keep, per window, the
+    candidate that joins the known frames more smoothly (``_seam_jerk``)."""
+    cands = [_generate(model, encoder, windows, masks)]
+    if not _sees_masks(encoder):
+        cands.append(_generate(model, encoder, windows if filled is None else filled))
+    return cands
+
+
+def _seam_jerk(model, parts: list[np.ndarray]) -> float:
+    """Largest frame-to-frame joint velocity jump (cm/frame²) over the concatenation of ``parts``
+    ((E, 4, t) reps, joined in time)."""
+    from .inversion import joint_speed_stats
+
+    x = np.concatenate(parts, axis=-1)
+    return float(joint_speed_stats(torch.as_tensor(x[None]), model.skeleton)[1].max())
 
 
 def blend(reps: list[np.ndarray], weights: list[np.ndarray], n_joints: int) -> np.ndarray:
@@ -196,17 +231,24 @@ def _fill(model, encoder, rep: np.ndarray, start: int, end: int, context: int, t
         else:
             mask[WIN - context:] = 1.0
             stop = s + WIN - context
-        gen = _generate(model, encoder, rep[None, ..., s:s + WIN], mask[None])[0]
         k0, k1 = cur - s, stop - s
         both = tail is not None and final
         blend = max(1, (k1 - k0) // 2) if both else SEAM
-        seg = _correct(gen[..., k0:k1], _two(rep, cur - 1, cur - 2), _two(gen, k0 - 1, k0 - 2), j, min(SEAM, blend))
-        if both:  # and into the known frames after the gap (time reversed)
-            seg = _correct(seg[..., ::-1].copy(), _two(rep, end, end + 1), _two(gen, k1, k1 + 1), j,
-                           min(SEAM, blend))[..., ::-1]
-            if travel is not None:
-                seg[j, [0, 2]] = _fix_travel(seg[j, [0, 2]], travel - rep[j, [0, 2], start:cur].sum(-1))
-        rep[..., cur:stop] = seg
+        segs = []
+        for gen in _candidates(model, encoder, rep[None, ..., s:s + WIN], mask[None]):
+            gen = gen[0]
+            seg = _correct(gen[..., k0:k1], _two(rep, cur - 1, cur - 2), _two(gen, k0 - 1, k0 - 2), j,
+                           min(SEAM, blend))
+            if both:  # and into the known frames after the gap (time reversed)
+                seg = _correct(seg[..., ::-1].copy(), _two(rep, end, end + 1), _two(gen, k1, k1 + 1), j,
+                               min(SEAM, blend))[..., ::-1]
+                if travel is not None:
+                    seg[j, [0, 2]] = _fix_travel(seg[j, [0, 2]], travel - rep[j, [0, 2], start:cur].sum(-1))
+            segs.append(seg)
+        before = rep[..., max(0, cur - 3):cur]
+        after = rep[..., stop:stop + 3] if both else rep[..., :0]
+        rep[..., cur:stop] = min(segs, key=lambda g: _seam_jerk(model, [before, g[..., :SEAM + 2], after]
+                                                                if not both else [before, g, after]))
         cur = stop
     return rep
 
@@ -235,11 +277,14 @@ def complete_windows(model, encoder, raw: np.ndarray, prefix: int) -> np.ndarray
     raw = np.asarray(raw, dtype=np.float64)
     mask = np.zeros((len(raw), WIN))
     mask[:, :prefix] = 1.0
-    gen = _generate(model, encoder, raw, mask)
+    held = np.stack([pad_rep(r[..., :prefix], j, WIN) for r in raw])  # the frames after the cut unseen
+    cands = _candidates(model, encoder, raw, mask, held)
     out = raw.copy()
     for i in range(len(raw)):
-        out[i, ..., prefix:] = _correct(gen[i, ..., prefix:], _two(raw[i], prefix - 1, prefix - 2),
-                                        _two(gen[i], prefix - 1, prefix - 2), j)
+        segs = [_correct(gen[i, ..., prefix:], _two(raw[i], prefix - 1, prefix - 2),
+                         _two(gen[i], prefix - 1, prefix - 2), j) for gen in cands]
+        before = raw[i, ..., max(0, prefix - 3):prefix]
+        out[i, ..., prefix:] = min(segs, key=lambda g: _seam_jerk(model, [before, g[..., :SEAM + 2]]))
     return out
 
 

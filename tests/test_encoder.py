@@ -242,7 +242,8 @@ def test_window_blending_is_exact_for_a_perfect_generator(setup, monkeypatch):
     np.testing.assert_allclose(np.abs((out[:21] * rep[:21]).sum(1)), 1.0, atol=1e-9)
     np.testing.assert_allclose(out[21:], rep[21:], atol=1e-9)
     wins = np.load(setup["data"])["train"][:4].astype(np.float64)
-    np.testing.assert_allclose(apps.complete_windows(model, None, wins, 20), wins, atol=1e-9)
+    masked = build_encoder(model, EncoderConfig(mask="prefix:8-40"))  # read one way only: masked
+    np.testing.assert_allclose(apps.complete_windows(model, masked, wins, 20), wins, atol=1e-9)
 
 
 def test_prefix_seam_is_c1_continuous(setup, monkeypatch):
@@ -264,7 +265,7 @@ def test_prefix_seam_is_c1_continuous(setup, monkeypatch):
 
     monkeypatch.setattr(apps, "_generate", wrong)
     wins = np.load(setup["data"])["train"][:6].astype(np.float64)
-    out = apps.complete_windows(model, None, wins, 24)
+    out = apps.complete_windows(model, build_encoder(model, EncoderConfig(mask="prefix:8-40")), wins, 24)
     np.testing.assert_allclose(out[..., :24], wins[..., :24])
     _, jump_in = joint_speed_stats(torch.as_tensor(wins), model.skeleton)
     _, jump_out = joint_speed_stats(torch.as_tensor(out), model.skeleton)
@@ -273,6 +274,43 @@ def test_prefix_seam_is_c1_continuous(setup, monkeypatch):
     _, jump_naive = joint_speed_stats(torch.as_tensor(naive), model.skeleton)
     assert ((jump_naive[:, 22:24] - jump_in[:, 22:24]).abs().amax(-1) > 5.0).all()  # what it corrects
     np.testing.assert_allclose(out[..., 40:], wrong(None, None, wins)[..., 40:], atol=1e-9)  # blend over
+
+
+def test_unmasked_encoder_keeps_the_smoother_of_two_readings(setup, monkeypatch):
+    """An encoder trained without masks reads a prefix window masked and with the last pose held;
+    prediction keeps, per window, the reading that joins the prefix more smoothly."""
+    from modi.inversion import joint_speed_stats
+
+    model = setup["model"]
+    j = model.skeleton.num_joints
+    wins = np.load(setup["data"])["train"][:4].astype(np.float64)
+    enc = load_encoder(setup["enc"], model)
+    assert len(apps._candidates(model, enc, wins, np.ones((4, 64)))) == 2
+    assert len(apps._candidates(model, build_encoder(model, EncoderConfig(mask="prefix:8-40")), wins,
+                                np.ones((4, 64)))) == 1
+
+    def reading(model, enc, w, masks=None, *a):
+        """Masked windows 0, 2 come back with a jolt (every joint flips 90 degrees from frame 30 on),
+        masked 1, 3 and all whole readings as given (held windows 0, 2: calm; 1, 3: see below)."""
+        w = np.asarray(w, np.float64).copy()
+        bad = [i for i in ([0, 2] if masks is not None else [1, 3]) if i < len(w)]
+        jolt = np.array([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])
+        q = np.moveaxis(w[bad, :j, :, 30:], 2, -1)
+        w[bad, :j, :, 30:] = np.moveaxis(apps.quat_mul(np.broadcast_to(jolt, q.shape).copy(), q), -1, 2)
+        return w
+
+    monkeypatch.setattr(apps, "_generate", reading)
+    out = apps.complete_windows(model, enc, wins, 24)
+    held = np.stack([apps.pad_rep(w[..., :24], j, 64) for w in wins])
+    np.testing.assert_allclose(out[[0, 2]], held[[0, 2]], atol=1e-9)   # the whole (held) reading
+    np.testing.assert_allclose(out[[1, 3]], wins[[1, 3]], atol=1e-9)   # the masked reading
+    clip = bvh_to_clip(walk_bvh(n_frames=90, seed=3), model.skeleton)
+    done = apps.complete(model, enc, clip, 24)  # the same choice window by window
+    monkeypatch.setattr(apps, "_sees_masks", lambda enc: True)  # the masked reading alone
+    jolted = apps.complete(model, enc, clip, 24)
+    jump = [float(joint_speed_stats(torch.as_tensor(apps.to_rep(c)[None]), model.skeleton)[1][0, 20:].max())
+            for c in (done, jolted)]
+    assert jump[0] < 10.0 < jump[1], jump
 
 
 def test_optimisation_batched_equals_single_and_eval(setup):
