@@ -28,6 +28,8 @@ from .motion import Clip, clip_to_bvh, clip_to_representation, representation_to
 from .rotations import quat_conj, quat_continuity, quat_mul, quat_slerp
 
 WIN, STRIDE, SEAM = 64, 32, 16
+EDGE = 8  # a generated window's last frames drift towards one shared pose (the convolutions' zero
+#           padding); prediction keeps them out of its output
 
 
 # --- clips <-> representation ---------------------------------------------------------------------
@@ -224,7 +226,7 @@ def _fill(model, encoder, rep: np.ndarray, start: int, end: int, context: int, t
         mask[:cur - s] = 1.0
         final = tail is None or s + WIN >= min(t, end + context)
         if tail is None:
-            stop = min(end, s + WIN)
+            stop = min(end, s + WIN - EDGE)
         elif final:
             mask = np.maximum(mask, tail[s:s + WIN])
             stop = end
@@ -294,8 +296,8 @@ def complete(model, encoder, clip: Clip, prefix: int, frames: int | None = None)
     total = frames or clip.num_frames
     if not 1 <= prefix < total:
         raise ValueError(f"prefix must lie in 1..{total - 1} (output length {total} frames)")
-    rep = pad_rep(to_rep(clip)[..., :prefix], j, max(total, WIN))
-    out = _fill(model, encoder, rep, prefix, total, min(_context(encoder), WIN - 1))
+    rep = pad_rep(to_rep(clip)[..., :prefix], j, max(total + EDGE, WIN))  # the last window ends past the output
+    out = _fill(model, encoder, rep, prefix, total, min(_context(encoder), WIN - EDGE - 16))
     return to_clip(out[..., :total], model, clip.root_pos[0])
 
 

@@ -313,6 +313,31 @@ def test_unmasked_encoder_keeps_the_smoother_of_two_readings(setup, monkeypatch)
     assert jump[0] < 10.0 < jump[1], jump
 
 
+def test_prediction_never_keeps_a_windows_last_frames(setup, monkeypatch):
+    """A generated window's last EDGE frames drift (zero padding); a long completion is built
+    from the other frames of each window only, the last window included."""
+    from modi.inversion import joint_speed_stats
+
+    model = setup["model"]
+    j = model.skeleton.num_joints
+    flip = np.array([0.0, 1.0, 0.0, 0.0])  # 180 degrees about x: a jolt no seam correction hides
+
+    def drifting(model, enc, w, masks=None, *a):
+        w = np.asarray(w, np.float64).copy()
+        q = np.moveaxis(w[:, :j, :, -apps.EDGE:], 2, -1)
+        w[:, :j, :, -apps.EDGE:] = np.moveaxis(apps.quat_mul(np.broadcast_to(flip, q.shape).copy(), q), -1, 2)
+        return w
+
+    monkeypatch.setattr(apps, "_generate", drifting)
+    enc = load_encoder(setup["enc"], model)
+    clip = bvh_to_clip(walk_bvh(n_frames=200, seed=4), model.skeleton)
+    _, jump_in = joint_speed_stats(torch.as_tensor(apps.to_rep(clip)[None]), model.skeleton)
+    for prefix, frames in ((30, None), (60, 171), (20, 64)):
+        out = apps.complete(model, enc, clip, prefix, frames)
+        _, jump = joint_speed_stats(torch.as_tensor(apps.to_rep(out)[None]), model.skeleton)
+        assert float(jump.max()) < float(jump_in.max()) + 5.0, (prefix, frames)
+
+
 def test_optimisation_batched_equals_single_and_eval(setup):
     model = setup["model"]
     ds_raw = np.load(setup["data"])["train"][:3]
