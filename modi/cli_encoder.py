@@ -52,8 +52,10 @@ def _load(args, task: str = "none"):
     enc = load_encoder(resolve_encoder(args.encoder, TASK_MASK.get(task, "none")), model)
     want = TASK_MASK.get(task)
     if want and parse_mask(enc.cfg.mask)[0] != want:
-        print(f"warning: this encoder was trained with mask {enc.cfg.mask!r}, not {want}:N; results will be "
-              f"poor (train one with `modi train-encoder --mask {want}:N`)", file=sys.stderr)
+        how = ("it reads each window both masked and with the unknown frames filled, and keeps the smoother "
+               "join" if parse_mask(enc.cfg.mask)[0] == "none" else "expect a poorer result")
+        print(f"note: this encoder was trained with mask {enc.cfg.mask!r}, not {want}:N; {how} (one trained "
+              f"with `modi train-encoder --mask {want}:N` predicts the unknown frames better)", file=sys.stderr)
     return model, enc
 
 
