@@ -91,7 +91,7 @@ def cmd_train_encoder(args) -> int:
 
     _threads(args)
     widths = {k: v for k, v in (("reduce", args.reduce), ("hidden", args.hidden), ("fine", args.fine)) if v is not None}
-    ecfg = EncoderConfig(level=args.level, mask=args.mask, **widths)
+    ecfg = EncoderConfig(level=args.level, mask=args.mask, unmasked=args.unmasked, **widths)
     tcfg = EncoderTrainConfig(batch=args.batch, iters=args.iters, lr=args.lr, minutes=args.minutes or None,
                               seed=args.seed,
                               device=args.device, ckpt_every=args.ckpt_every, eval_every=args.eval_every,
@@ -100,7 +100,7 @@ def cmd_train_encoder(args) -> int:
                         progress=not args.quiet, init=args.init)
     n = sum(p.numel() for p in tr.enc.parameters()) / 1e6
     print(f"training the encoder on {tr.device}: {len(tr.train)} train windows, {n:.2f} M params, mask "
-          f"{tr.ecfg.mask}, generator {tr.model.path} (hash {tr.model.hash}), from iteration {tr.iteration}")
+          f"{tr.ecfg.mask}{f' ({tr.ecfg.unmasked:.0%} of windows whole)' if tr.ecfg.unmasked else ''}, generator {tr.model.path} (hash {tr.model.hash}), from iteration {tr.iteration}")
     if tr.init_report and tr.init_report["fresh"]:
         fresh = sorted({k.split(".")[0] for k in tr.init_report["fresh"]})
         print(f"from {args.init}: {len(tr.init_report['copied'])} tensors copied; freshly initialised "
@@ -180,6 +180,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="run folder: checkpoint, encoder.safetensors, log.jsonl, samples/")
     p.add_argument("--mask", default="none",
                    help="none | prefix:N | inbetween:N (N frames kept; N may be a range A-B drawn per sample)")
+    p.add_argument("--unmasked", type=float, default=0.0,
+                   help="with a --mask: share of training windows shown whole (e.g. 0.5), so one encoder serves "
+                        "inversion and the masked task")
     p.add_argument("--iters", type=int, default=100_000, help="iteration limit (default: the time budget decides)")
     p.add_argument("--minutes", type=float, default=30.0,
                    help="total wall-time budget across resumes, default 30; the LR schedule follows it "

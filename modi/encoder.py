@@ -45,6 +45,8 @@ class EncoderConfig:
     fine: int = 0         # finer levels (level+1 .. level+fine) whose features also feed the trunk
     fine_reduce: int = 32  # their channels after the 1x1 reduction (then pooled to the level's frames)
     mask: str = "none"    # training mask: none | prefix:N | inbetween:N (N or A-B, frames)
+    unmasked: float = 0.0  # share of training windows shown whole under a mask spec: > 0 trains one
+    #                        encoder for both inversion and the masked task
 
     @classmethod
     def from_dict(cls, d: dict) -> "EncoderConfig":
@@ -84,11 +86,19 @@ def frame_mask(kind: str, n, frames: int = 64) -> torch.Tensor:
     raise ValueError(f"unknown mask kind {kind!r}")
 
 
-def sample_mask(spec: str, batch: int, frames: int = 64, generator: torch.Generator | None = None):
-    """Random training mask (B, T) for a mask spec (N uniform in [lo, hi] per sample)."""
+def sample_mask(spec: str, batch: int, frames: int = 64, generator: torch.Generator | None = None,
+                unmasked: float = 0.0):
+    """Random training mask (B, T) for a mask spec (N uniform in [lo, hi] per sample); each row is
+    left whole (all ones) with probability ``unmasked``."""
     kind, lo, hi = parse_mask(spec, frames)
+    if not 0.0 <= unmasked < 1.0:
+        raise ValueError(f"the unmasked share must lie in [0, 1), got {unmasked}")
     n = torch.randint(lo, hi + 1, (batch,), generator=generator) if kind != "none" else torch.zeros(batch)
-    return frame_mask(kind, n, frames)
+    mask = frame_mask(kind, n, frames)
+    if unmasked > 0 and kind != "none":
+        whole = torch.rand(batch, generator=generator) < unmasked
+        mask[whole] = 1.0
+    return mask
 
 
 # --- network -------------------------------------------------------------------------------------

@@ -98,7 +98,10 @@ class EncoderTrainer:
             train_cfg = saved
         self.ecfg = enc_cfg or EncoderConfig()
         self.tcfg = train_cfg or EncoderTrainConfig()
-        parse_mask(self.ecfg.mask)  # fail early on a bad spec
+        kind = parse_mask(self.ecfg.mask)[0]  # fail early on a bad spec
+        if self.ecfg.unmasked and kind == "none":
+            raise ValueError("an unmasked share needs a mask (e.g. --mask prefix:8-56 --unmasked 0.5)")
+        sample_mask(self.ecfg.mask, 1, unmasked=self.ecfg.unmasked)  # and a share outside [0, 1)
         self.device = resolve_device(self.tcfg.device)
         self.model = gen_ckpt if isinstance(gen_ckpt, Model) else Model.load(gen_ckpt, str(self.device))
         if state is not None:
@@ -137,7 +140,7 @@ class EncoderTrainer:
         self.enc.train()
         idx = torch.randint(0, len(self.train), (c.batch,))
         target = self.train[idx.to(self.device)]
-        mask = sample_mask(self.ecfg.mask, c.batch, target.shape[-1]).to(self.device)
+        mask = sample_mask(self.ecfg.mask, c.batch, target.shape[-1], unmasked=self.ecfg.unmasked).to(self.device)
         pred = self.model.G.synthesis(self.enc(target, mask))
         losses = encoder_losses(pred, target, self.model.normalizer, self.model.skeleton, c.weights())
         lr = self.lr_at()
@@ -151,19 +154,26 @@ class EncoderTrainer:
 
     @torch.no_grad()
     def evaluate(self) -> dict:
-        """Losses and MPJPE (cm, root-aligned) on the fixed test subset, with the training mask."""
-        from .inversion import pose_errors
-
+        """Losses and MPJPE (cm, root-aligned) on the fixed test subset, with the training mask (never
+        whole); an encoder also trained on whole windows (``unmasked``) adds ``test_mpjpe_cm_whole``."""
         self.enc.eval()
         mask = sample_mask(self.ecfg.mask, len(self.test), self.test.shape[-1],
                            torch.Generator().manual_seed(0)).to(self.device)
+        pred, err = self._test_errors(mask)
+        losses = encoder_losses(pred, self.test, self.model.normalizer, self.model.skeleton, self.tcfg.weights())
+        out = {"kind": "eval", "iter": self.iteration, **{f"test_{k}": float(v) for k, v in losses.items()},
+               "test_mpjpe_cm": float(err["mpjpe_cm"].mean()), "test_rot_deg": float(err["rot_deg"].mean())}
+        if self.ecfg.unmasked > 0:
+            out["test_mpjpe_cm_whole"] = float(self._test_errors(torch.ones_like(mask))[1]["mpjpe_cm"].mean())
+        return out
+
+    def _test_errors(self, mask: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        from .inversion import pose_errors
+
         pred = torch.cat([self.model.G.synthesis(self.enc(self.test[i:i + 32], mask[i:i + 32]))
                           for i in range(0, len(self.test), 32)])
-        losses = encoder_losses(pred, self.test, self.model.normalizer, self.model.skeleton, self.tcfg.weights())
         norm = self.model.normalizer
-        err = pose_errors(norm.denormalize(pred), norm.denormalize(self.test), self.model.skeleton)
-        return {"kind": "eval", "iter": self.iteration, **{f"test_{k}": float(v) for k, v in losses.items()},
-                "test_mpjpe_cm": float(err["mpjpe_cm"].mean()), "test_rot_deg": float(err["rot_deg"].mean())}
+        return pred, pose_errors(norm.denormalize(pred), norm.denormalize(self.test), self.model.skeleton)
 
     # --- checkpoints ---------------------------------------------------------------------------
     def save(self) -> Path:

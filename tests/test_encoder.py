@@ -9,7 +9,7 @@ from modi import apps
 from modi.bvh import read_bvh
 from modi.cli import main
 from modi.encoder import (Encoder, EncoderConfig, build_encoder, encoder_losses, frame_mask, invert, load_encoder,
-                          parse_mask)
+                          parse_mask, sample_mask)
 from modi.errors import CheckpointError, SkeletonError
 from modi.generator import ModelConfig
 from modi.inversion import eval_encoder, optimize_wplus
@@ -111,6 +111,35 @@ def test_smoke_run_files_and_masked_training(setup, tmp_path):
         tr.save()
         enc = load_encoder(tmp_path / mask.replace(":", "_") / "encoder.safetensors", setup["model"])
         assert enc.cfg.mask == mask
+
+
+def test_one_encoder_for_inversion_and_a_masked_task(setup, tmp_path):
+    """--unmasked P: a share P of the training windows is shown whole; the encoder remembers it,
+    its evaluation reports the whole-window error too, and nonsense shares are refused."""
+    g = torch.Generator().manual_seed(0)
+    m = sample_mask("prefix:8-40", 4000, 64, g, unmasked=0.3)
+    whole = m.all(dim=1).float().mean()
+    assert 0.27 < float(whole) < 0.33 and (m[~m.all(dim=1)].sum(1) <= 40).all()
+    assert sample_mask("prefix:8-40", 50, 64, torch.Generator().manual_seed(1)).all(dim=1).sum() == 0
+    out = tmp_path / "mixed"
+    cfg = EncoderTrainConfig(batch=4, iters=2, ckpt_every=1000, eval_every=1000, sample_every=1000, log_every=1,
+                             n_eval=4, device="cpu", minutes=None)
+    tr = EncoderTrainer(str(setup["gen"]), str(setup["data"]), str(out), EncoderConfig(mask="prefix:8-40", unmasked=0.5),
+                        cfg, progress=False)
+    tr.step()
+    ev = tr.evaluate()
+    assert np.isfinite(ev["test_mpjpe_cm"]) and np.isfinite(ev["test_mpjpe_cm_whole"])
+    assert ev["test_mpjpe_cm"] != ev["test_mpjpe_cm_whole"]
+    tr.save()
+    enc = load_encoder(out / "encoder.safetensors", setup["model"])
+    assert enc.cfg.unmasked == 0.5 and apps._sees_masks(enc)
+    for mask, share, msg in (("none", 0.5, "needs a mask"), ("prefix:8-40", 1.0, r"\[0, 1\)")):
+        with pytest.raises(ValueError, match=msg):
+            EncoderTrainer(str(setup["gen"]), str(setup["data"]), str(tmp_path / "bad"),
+                           EncoderConfig(mask=mask, unmasked=share), cfg, progress=False)
+    argv = ["train-encoder", "--gen", setup["gen"], "--data", setup["data"], "--out", tmp_path / "cli",
+            "--unmasked", 0.5, "--iters", 1, "--minutes", 0, "--quiet"]
+    assert main([str(a) for a in argv]) == 2  # no --mask: one clear line, no traceback
 
 
 def test_mismatched_generator_is_refused(setup, tmp_path):
