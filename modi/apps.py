@@ -103,7 +103,7 @@ def _candidates(model, encoder, windows: np.ndarray, masks: np.ndarray,
     reads the whole window with its unknown frames filled plausibly (``filled``, default
     ``windows`` as the caller filled them: the last pose held, or a slerp across a gap); that
     reading in turn can stop a fast motion too sharply. The callers keep, per window, the
-    candidate that joins the known frames more smoothly (``_seam_jerk``)."""
+    candidate that joins the known frames more smoothly (``_smoothest``)."""
     cands = [_generate(model, encoder, windows, masks)]
     if not _sees_masks(encoder):
         cands.append(_generate(model, encoder, windows if filled is None else filled))
@@ -117,6 +117,15 @@ def _seam_jerk(model, parts: list[np.ndarray]) -> float:
 
     x = np.concatenate(parts, axis=-1)
     return float(joint_speed_stats(torch.as_tensor(x[None]), model.skeleton)[1].max())
+
+
+def _smoothest(model, segs: list[np.ndarray], before: np.ndarray, after: np.ndarray | None = None) -> np.ndarray:
+    """The generated segment (E, 4, n) of ``segs`` that joins the known frames ``before`` (and
+    ``after``, when known frames follow it: then the whole segment counts, else its first frames)
+    with the smallest velocity jump."""
+    def jerk(g):
+        return _seam_jerk(model, [before, g[..., :SEAM + 2]] if after is None else [before, g, after])
+    return segs[0] if len(segs) == 1 else min(segs, key=jerk)
 
 
 def blend(reps: list[np.ndarray], weights: list[np.ndarray], n_joints: int) -> np.ndarray:
@@ -247,10 +256,8 @@ def _fill(model, encoder, rep: np.ndarray, start: int, end: int, context: int, t
                 if travel is not None:
                     seg[j, [0, 2]] = _fix_travel(seg[j, [0, 2]], travel - rep[j, [0, 2], start:cur].sum(-1))
             segs.append(seg)
-        before = rep[..., max(0, cur - 3):cur]
-        after = rep[..., stop:stop + 3] if both else rep[..., :0]
-        rep[..., cur:stop] = min(segs, key=lambda g: _seam_jerk(model, [before, g[..., :SEAM + 2], after]
-                                                                if not both else [before, g, after]))
+        rep[..., cur:stop] = _smoothest(model, segs, rep[..., max(0, cur - 3):cur],
+                                        rep[..., stop:stop + 3] if both else None)
         cur = stop
     return rep
 
@@ -285,8 +292,7 @@ def complete_windows(model, encoder, raw: np.ndarray, prefix: int) -> np.ndarray
     for i in range(len(raw)):
         segs = [_correct(gen[i, ..., prefix:], _two(raw[i], prefix - 1, prefix - 2),
                          _two(gen[i], prefix - 1, prefix - 2), j) for gen in cands]
-        before = raw[i, ..., max(0, prefix - 3):prefix]
-        out[i, ..., prefix:] = min(segs, key=lambda g: _seam_jerk(model, [before, g[..., :SEAM + 2]]))
+        out[i, ..., prefix:] = _smoothest(model, segs, raw[i, ..., max(0, prefix - 3):prefix])
     return out
 
 
