@@ -21,9 +21,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .checkpoint import load_checkpoint, optimizer_from_flat, optimizer_to_flat, unprefixed
+from .checkpoint import optimizer_from_flat, optimizer_to_flat, unprefixed
 from .data import Dataset, load_dataset
-from .encoder import (ENCODER_FORMAT, EncoderConfig, build_encoder, check_generator, encoder_losses, parse_mask,
+from .encoder import (EncoderConfig, build_encoder, check_generator, encoder_losses, parse_mask,
                       read_encoder_file, sample_mask, save_encoder)
 from .errors import CheckpointError, DataError
 from .model import Model
@@ -87,10 +87,8 @@ class EncoderTrainer:
         if resume:
             if not ckpt.exists():
                 raise CheckpointError(f"{ckpt}: nothing to resume (no checkpoint in {out_dir})")
-            state = load_checkpoint(ckpt)
+            state = read_encoder_file(ckpt, "cpu")
             meta = state[1]
-            if meta.get("format") != ENCODER_FORMAT:
-                raise CheckpointError(f"{ckpt}: not an encoder training checkpoint")
             enc_cfg = EncoderConfig.from_dict(meta["encoder"])
             saved = EncoderTrainConfig.from_dict(meta["train"])
             if train_cfg is not None:  # extend the run / change the time budget only
