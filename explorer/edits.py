@@ -70,8 +70,10 @@ def _suggested(d) -> list | None:
     return [lo, hi - 1] if 0 <= lo < hi else None
 
 
-def load_direction_set(path, model_hash: str = "", latent_dim: int | None = None) -> DirectionSet:
-    """Read a directions file (ModiError naming it when unreadable or for another latent size)."""
+def load_direction_set(path, model_hash: str = "", latent_dim: int | None = None,
+                       n_latent: int | None = None) -> DirectionSet:
+    """Read a directions file (ModiError naming it when unreadable or for another latent size).
+    Normals are (D,) directions in W or (L, D) directions in W+ (one vector per slot)."""
     from modi.attributes import ALIASES
     from modi.directions import cosine_matrix, load_directions
 
@@ -80,9 +82,13 @@ def load_direction_set(path, model_hash: str = "", latent_dim: int | None = None
         raise ModiError(f"{path}: holds no directions")
     names = sorted(dirs, key=lambda n: (n.endswith(".ortho"), n))
     for n in names:
-        if latent_dim is not None and dirs[n].normal.shape != (latent_dim,):
-            raise ModiError(f"{path}: direction {n!r} has {dirs[n].normal.size} values, this model's W has "
-                            f"{latent_dim} (a file for another model?)")
+        shape = dirs[n].normal.shape
+        fits = latent_dim is None or shape == (latent_dim,) or (
+            len(shape) == 2 and shape[1] == latent_dim and (n_latent is None or shape[0] == n_latent))
+        if not fits:
+            slots = f" and {n_latent} W+ slots" if n_latent is not None else ""
+            raise ModiError(f"{path}: direction {n!r} has shape {shape}, this model's W has {latent_dim} values"
+                            f"{slots} (a file for another model?)")
     hashes = {str(dirs[n].metadata.get("params", {}).get("ckpt_hash", "")) for n in names} - {""}
     note = ""
     if model_hash and hashes and model_hash not in hashes:
@@ -107,7 +113,7 @@ def find_directions(model) -> tuple[DirectionSet | None, str]:
     if not path.is_file():
         return None, f"no directions file for this checkpoint ({path.name})"
     try:
-        return load_direction_set(path, model.hash, model.latent_dim), ""
+        return load_direction_set(path, model.hash, model.latent_dim, model.n_latent), ""
     except ModiError as exc:
         return None, str(exc)
 
@@ -123,7 +129,8 @@ def slot_range(slots, n_latent: int) -> tuple[int, int]:
 
 def edit_offset(dset: DirectionSet | None, steps: dict, latent_dim: int, notes: list | None = None,
                 skip: str | None = None) -> np.ndarray | None:
-    """Σ step · n̂ (D,) float32 over the non-zero steps (None when nothing moves)."""
+    """Σ step · n̂ float32 over the non-zero steps (None when nothing moves): (D,) while every moved
+    direction is in W, (L, D) once one is in W+."""
     total = np.zeros(latent_dim, np.float64)
     moved = False
     for name, step in sorted(steps.items()):
@@ -134,18 +141,25 @@ def edit_offset(dset: DirectionSet | None, steps: dict, latent_dim: int, notes: 
             if notes is not None:
                 notes.append(f"edit: direction {name!r} is not loaded: ignored")
             continue
-        total += float(step) * n.astype(np.float64)
+        total = total + float(step) * n.astype(np.float64)   # broadcasts (D,) to (L, D) for W+
         moved = True
     return total.astype(np.float32) if moved else None
 
 
 def apply_edit(w_plus: np.ndarray, offset: np.ndarray | None, lo: int, hi: int, rows=None) -> np.ndarray:
-    """w_plus (B, L, D): add offset to slots lo..hi of the given rows (default all), in place."""
+    """w_plus (B, L, D): add offset (D,) or per slot (L, D) to slots lo..hi of the given rows (default
+    all), in place."""
     if offset is None:
         return w_plus
     rows = slice(None) if rows is None else rows
-    w_plus[rows, lo:hi + 1] += offset
+    w_plus[rows, lo:hi + 1] += slot_part(offset, lo, hi)
     return w_plus
+
+
+def slot_part(vector: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """What a (D,) W vector or (L, D) W+ vector adds to slots lo..hi: (D,) or (hi − lo + 1, D)."""
+    v = np.asarray(vector)
+    return v if v.ndim == 1 else v[lo:hi + 1]
 
 
 # ------------------------------------------------------------------------------- scores
@@ -184,7 +198,9 @@ def response_curve(model, dset: DirectionSet, name: str, base_w_plus: np.ndarray
         raise ModiError("the attribute scores cannot find the body parts of this skeleton")
     alphas = np.linspace(-float(radius), float(radius), int(steps)).astype(np.float64)
     w = np.repeat(np.asarray(base_w_plus, np.float32)[None], len(alphas), 0)
-    w[:, lo:hi + 1] += (alphas[:, None] * dset.normals[name][None].astype(np.float64)).astype(np.float32)[:, None]
+    part = slot_part(dset.normals[name], lo, hi).astype(np.float64)
+    w[:, lo:hi + 1] += (alphas.reshape(-1, *([1] * part.ndim)) * part).astype(np.float32).reshape(
+        len(alphas), -1, w.shape[-1])
     if progress is not None:
         progress(0.1, f"response curve of {name}: synthesising {len(alphas)} motions")
     batch = model.synthesize(torch.as_tensor(w))
@@ -241,7 +257,7 @@ def compute_directions(model, n: int = 2000, chunk: int = 128, progress=None, ca
         dirs, _, failed = le.fit_directions(model, model.path, attrs, n=n, seed=seed)
     if not dirs:
         raise ModiError("no direction could be fitted: " + "; ".join(f"{k}: {v}" for k, v in failed.items()))
-    out = load_direction_set(directions_file(model.path), model.hash, model.latent_dim)
+    out = load_direction_set(directions_file(model.path), model.hash, model.latent_dim, model.n_latent)
     out.seconds = time.perf_counter() - t0
     if failed:
         out.note = "not fitted: " + "; ".join(f"{k} ({v})" for k, v in sorted(failed.items()))

@@ -119,17 +119,40 @@ def cmd_directions(args) -> int:
                   f"over {args.gradient_n} latents; cosine to the SVM normal "
                   f"{float(d.normal @ dirs[d.attr].normal):.2f}; {time.perf_counter() - t:.0f} s)")
         dirs.update(grads)
+    if args.path:
+        from tqdm import tqdm
+
+        from modi.evaluation.latent_eval import fit_path_directions
+
+        t = time.perf_counter()
+        with tqdm(total=args.path_iters, desc="path direction", unit="step", disable=getattr(args, "quiet", False),
+                  dynamic_ncols=True) as bar:
+            def progress(i, stats):
+                bar.update(1)
+                bar.set_postfix(rise=f"{stats['rise']:.2f}", keep=f"{100 * stats['keep_rms_m']:.1f}cm")
+
+            paths = fit_path_directions(model, args.ckpt, [k for k in dirs if "." not in k], n=args.n, seed=args.seed, ratio=args.ratio,
+                                        log=log, progress=progress, iters=args.path_iters, radius=args.path_radius,
+                                        keep_weight=args.path_keep)
+        for name, d in paths.items():
+            st = d.metadata["path_stats"]
+            print(f"{name:26s} {d.val_accuracy:8.3f} {d.remaining_accuracy:9.3f}  (W+ path direction, r = "
+                  f"{args.path_radius:g}; smooth-score rise {st['rise']:.2f} over the edit, body joints moved "
+                  f"{100 * st['keep_rms_m']:.1f} cm rms; {time.perf_counter() - t:.0f} s)")
+        dirs.update(paths)
     if args.check:
         if GRAD not in dirs:
             raise ModiError(f"--check needs the {GRAD} direction, which could not be fitted")
-        twin = GRAD + ".grad"
-        if twin not in dirs and directions_path(args.ckpt).is_file():   # stored by an earlier --gradient
+        twins = [GRAD + ".grad", GRAD + ".path"]
+        if directions_path(args.ckpt).is_file():   # stored by an earlier --gradient / --path
             from modi.directions import load_directions
 
-            stored = load_directions(directions_path(args.ckpt)).get(twin)
-            if stored is not None and stored.metadata.get("params") == dirs[GRAD].metadata.get("params"):
-                dirs[twin] = stored
-        for name in (GRAD, twin):
+            stored = load_directions(directions_path(args.ckpt))
+            for twin in twins:
+                d = stored.get(twin)
+                if twin not in dirs and d is not None and d.metadata.get("params") == dirs[GRAD].metadata.get("params"):
+                    dirs[twin] = d
+        for name in [GRAD] + twins:
             if name in dirs:
                 _check_grad(args, model, name, dirs[name], log)
     return 0
@@ -162,8 +185,9 @@ def _check_grad(args, model, name, d, log) -> None:
                   f"latents, mean rise {calib['rise']:.3f}; {time.perf_counter() - t:.0f} s; stored with the direction)")
             for hi, r, mono, rise in calib["grid"]:
                 log(f"  slots 0..{hi - 1} r {r:.2f}: monotonic {mono:.0%}, rise {rise:.3f}")
-        _print_check(name, "calibrated setting", check_direction(model, d, GRAD, n=args.check_n, steps=7,
-                                                                 slots=tuple(md["edit_slots"])))
+        label = "calibrated setting" if "calibration" in md or md.get("method") != "path" else "trained setting"
+        _print_check(name, label, check_direction(model, d, GRAD, n=args.check_n, steps=7,
+                                                  slots=tuple(md["edit_slots"])))
         r0 = md.get("edit_radius_r0", md.get("edit_radius"))
         _print_check(name, "reference radius, all slots",
                      check_direction(model, d, GRAD, n=args.check_n, steps=7, radius=r0))
@@ -265,8 +289,17 @@ def register(sub) -> None:
                    help="also store '<attr>.grad' for attributes with a smooth twin (the gradual arm lift): the mean "
                         "unit gradient of that twin through the generator, beside the SVM normal")
     p.add_argument("--gradient-n", type=int, default=256, help="latents averaged for --gradient")
+    p.add_argument("--path", action="store_true",
+                   help="also store '<attr>.path' for attributes with a smooth twin: a W+ direction (one vector per "
+                        "slot) optimised so that every step of the edit raises the smooth score while the rest of "
+                        "the body stays put (started from '.grad' when stored)")
+    p.add_argument("--path-iters", type=int, default=300, help="optimisation steps for --path (16 latents each)")
+    p.add_argument("--path-radius", type=float, default=10.0, help="edit radius --path optimises for")
+    p.add_argument("--path-keep", type=float, default=5.0,
+                   help="weight of the keep-the-body term for --path (per m² of mean squared joint shift)")
     p.add_argument("--check", action="store_true",
-                   help="monotonic-lift check of the gradual-arm-lift direction (and of its .grad twin when stored)")
+                   help="monotonic-lift check of the gradual-arm-lift direction (and of its .grad and .path "
+                        "twins when stored)")
     p.add_argument("--check-n", type=int, default=100)
     p.add_argument("--radius", type=float, nargs="+", default=None,
                    help="check at these radii on all W+ slots instead of the calibrated setting")

@@ -28,6 +28,10 @@ _VERSION = 1
 class Direction:
     """Unit normal (D,) float32 of the boundary n̂·w + offset = 0; positive side = high score.
 
+    A direction in W+ has a normal (L, D), one vector per synthesis slot, at Frobenius norm √L (a
+    step α moves each slot by α on average); its boundary is measured on W codes through
+    :attr:`w_normal`, the unit sum over slots (a W code sits in every slot).
+
     val_accuracy: held-out accuracy on the extreme samples; remaining_accuracy: accuracy on the
     middle samples labelled against the midpoint of the extreme scores (nan when none).
     """
@@ -40,9 +44,18 @@ class Direction:
     attr: str = ""
     metadata: dict = field(default_factory=dict)
 
+    @property
+    def w_normal(self) -> np.ndarray:
+        """(D,) float64 unit: the normal itself in W, the normalised sum over slots in W+."""
+        n = np.asarray(self.normal, dtype=np.float64)
+        if n.ndim == 1:
+            return n
+        s = n.sum(0)
+        return s / max(float(np.linalg.norm(s)), 1e-12)
+
     def distance(self, w) -> np.ndarray:
         """Signed distance to the boundary: w (N, D) or (D,) -> (N,) or scalar float64."""
-        return np.asarray(w, dtype=np.float64) @ self.normal.astype(np.float64) + self.offset
+        return np.asarray(w, dtype=np.float64) @ self.w_normal + self.offset
 
 
 def _fit_linear(x: np.ndarray, y: np.ndarray, method: str, c: float) -> tuple[np.ndarray, float]:
@@ -183,10 +196,18 @@ def orthogonalize(direction: Direction, others: Iterable[Direction | np.ndarray]
 
 
 def cosine_matrix(directions: Sequence[Direction]) -> np.ndarray:
-    """(K, K) float64 cosine similarities between the normals."""
+    """(K, K) float64 cosine similarities between the normals. With any W+ normal (L, D) among
+    them, W normals count as the same vector in every slot."""
     if not directions:
         return np.zeros((0, 0))
-    m = np.stack([np.asarray(d.normal, dtype=np.float64) for d in directions])
+    normals = [np.asarray(d.normal, dtype=np.float64) for d in directions]
+    slots = {n.shape[0] for n in normals if n.ndim == 2}
+    if len(slots) > 1:
+        raise ModiError(f"W+ directions with different slot counts {sorted(slots)}")
+    if slots:
+        L = slots.pop()
+        normals = [np.broadcast_to(n, (L, n.shape[-1])) for n in normals]
+    m = np.stack([n.ravel() for n in normals])
     m /= np.linalg.norm(m, axis=1, keepdims=True)
     return m @ m.T
 

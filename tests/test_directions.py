@@ -96,3 +96,28 @@ def test_save_load_round_trip(tmp_path):
     bad.write_bytes(b"\x10\x00garbage")
     with pytest.raises(ModiError, match="bad.safetensors"):
         load_directions(bad)
+
+
+def test_w_plus_normals_measure_cosine_and_round_trip(tmp_path):
+    """A W+ direction (L, D) is measured on W codes through its unit slot sum, compares with W
+    directions as the same vector in every slot, and keeps its shape through the file."""
+    rng = np.random.default_rng(3)
+    L, D = 4, 16
+    plus = rng.standard_normal((L, D)).astype(np.float32)
+    plus *= np.sqrt(L) / np.linalg.norm(plus)
+    d = Direction(plus, 0.5, 0.9, 0.8, 10, attr="x")
+    s = plus.sum(0).astype(np.float64)
+    np.testing.assert_allclose(d.w_normal, s / np.linalg.norm(s), rtol=1e-6)
+    w = rng.standard_normal((5, D))
+    np.testing.assert_allclose(d.distance(w), w @ (s / np.linalg.norm(s)) + 0.5, rtol=1e-6)
+    flat = Direction(plus[0] / np.linalg.norm(plus[0]), 0.0, 0.9, 0.8, 10, attr="y")
+    same = Direction(np.broadcast_to(flat.normal, (L, D)).copy(), 0.0, 0.9, 0.8, 10, attr="z")
+    m = cosine_matrix([d, flat, same])
+    assert m[1, 2] == pytest.approx(1.0) and np.allclose(np.diag(m), 1.0)
+    expect = float(plus.ravel() @ np.tile(flat.normal, L)) / (np.linalg.norm(plus) * np.sqrt(L))
+    assert m[0, 1] == pytest.approx(expect, abs=1e-6)
+    with pytest.raises(ModiError, match="slot counts"):
+        cosine_matrix([d, Direction(np.ones((3, D), np.float32), 0.0, 1, 1, 1)])
+    save_directions(tmp_path / "p.safetensors", {"x.path": d, "y": flat})
+    back = load_directions(tmp_path / "p.safetensors")
+    assert back["x.path"].normal.shape == (L, D) and np.array_equal(back["x.path"].normal, plus)

@@ -263,3 +263,64 @@ def test_gradient_direction_end_to_end(tiny, capsys, tmp_path):
     # a later --check finds the stored twin without --gradient
     rc, out, _ = _run(capsys, "directions", "--ckpt", local, "--n", 120, "--attr", grad, "--check", "--check-n", 4)
     assert rc == 0 and f"check {grad}.grad (calibrated setting)" in out
+
+
+def test_path_direction_end_to_end(tiny, capsys, tmp_path):
+    """`modi directions --gradient --path --check`: '<attr>.path' is a W+ direction (L, D) at norm √L,
+    started from '.grad', measured like the SVM, calibrated around its trained radius and checked."""
+    data, ckpt, _ = tiny
+    local = tmp_path / "p.safetensors"
+    local.write_bytes(ckpt.read_bytes())
+    grad = "gradual_right_arm_lift"
+    rc, out, err = _run(capsys, "directions", "--ckpt", local, "--n", 120, "--attr", grad, "--gradient",
+                        "--gradient-n", 8, "--path", "--path-iters", 3, "--path-radius", 2, "--check",
+                        "--check-n", 4, "--calibrate-n", 4)
+    assert rc == 0, err
+    model = Model.load(local)
+    dirs = load_directions(local.with_name("p.directions.safetensors"))
+    p = dirs[grad + ".path"]
+    assert p.normal.shape == (model.n_latent, model.latent_dim)
+    assert np.linalg.norm(p.normal) == pytest.approx(np.sqrt(model.n_latent), rel=1e-5)
+    md = p.metadata
+    assert md["method"] == "path" and md["init"] == "gradient" and md["path_radius"] == 2.0
+    assert md["params"] == dirs[grad].metadata["params"] and 0 <= p.val_accuracy <= 1
+    assert md["edit_radius"] == 2.0 and md["edit_slots"] == [0, model.n_latent] and "calibration" not in md
+    assert f"check {grad}.path (trained setting), r = 2.00" in out and "W+ path direction" in out
+    # --recalibrate chooses its setting on a grid around the trained radius, like the others'
+    rc, out, err = _run(capsys, "directions", "--ckpt", local, "--n", 120, "--attr", grad, "--check", "--check-n", 4,
+                        "--calibrate-n", 4, "--recalibrate")
+    assert rc == 0, err
+    md = load_directions(local.with_name("p.directions.safetensors"))[grad + ".path"].metadata
+    assert md["edit_radius"] in {round(k * 2.0, 3) for k in (0.6, 0.8, 1.0, 1.2)} and "calibration" in md
+    assert f"check {grad}.path (calibrated setting)" in out
+    s = edit_scores(model, model.sample_w(np.arange(3), 1.0), p, grad, 2.0)
+    assert s.shape == (3, 7) and np.isfinite(s).all()
+
+
+def test_path_optimisation_lowers_its_objective_and_the_keep_term_holds_the_body(tiny):
+    """On fixed latents the optimised W+ direction scores a lower path loss than its start; a large
+    keep weight moves the joints outside the right arm less than none does."""
+    from modi.evaluation.path_direction import kept_joints, optimise_path_direction, path_objective
+
+    _, ckpt, _ = tiny
+    model = Model.load(ckpt)
+    torch.manual_seed(0)
+    names = model.skeleton.names
+    keep = kept_joints(model.skeleton, "gradual_right_arm_lift")
+    assert sorted(set(range(len(names))) - set(keep)) == sorted(
+        names.index(n) for n in ("Shoulder_R", "UpperArm_R", "LowerArm_R", "Hand_R"))
+    init = np.random.default_rng(0).standard_normal(model.latent_dim)
+    w = model.sample_w(5 + np.arange(8), 1.0)
+
+    def loss(n, keep_weight):
+        with torch.no_grad():
+            return path_objective(model, "gradual_right_arm_lift", torch.as_tensor(n), w, 2.0,
+                                  keep_weight=keep_weight)
+
+    start = np.broadcast_to(init, (model.n_latent, model.latent_dim)).astype(np.float32)
+    n_free, _ = optimise_path_direction(model, "gradual_right_arm_lift", init, radius=2.0, iters=25, batch=8,
+                                        keep_weight=0.0, seed=5)
+    assert float(loss(n_free, 0.0)[0]) < float(loss(start, 0.0)[0])
+    n_kept, _ = optimise_path_direction(model, "gradual_right_arm_lift", init, radius=2.0, iters=25, batch=8,
+                                        keep_weight=1e4, seed=5)
+    assert loss(n_kept, 0.0)[1]["keep_rms_m"] < loss(n_free, 0.0)[1]["keep_rms_m"]

@@ -22,7 +22,7 @@ SHORT = {
 NEUTRAL, POSITIVE, NEGATIVE = (np.array(c) for c in ((0.22, 0.24, 0.28), (0.95, 0.28, 0.25), (0.25, 0.5, 0.95)))
 
 
-VARIANTS = {".ortho": " (orth)", ".grad": " (grad)"}   # '<attr>.ortho' orthogonalised, '<attr>.grad' gradient
+VARIANTS = {".ortho": " (orth)", ".grad": " (grad)", ".path": " (path)"}   # orthogonalised, mean gradient, W+ path
 
 
 def short_name(name: str) -> str:

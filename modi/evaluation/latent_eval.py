@@ -173,10 +173,49 @@ def fit_gradient_directions(model, ckpt, attrs=None, n: int = 10000, seed: int =
     return out
 
 
+def fit_path_directions(model, ckpt, attrs=None, n: int = 10000, seed: int = 0, ratio: float = 0.2,
+                        log=None, progress=None, **options) -> dict[str, Direction]:
+    """'<attr>.path' for each requested attribute with a smooth twin (modi.evaluation.path_direction):
+    a W+ direction optimised so that every step of the edit raises the score, started from the
+    stored '<attr>.grad' (else the SVM normal) and measured on the SVM's fitting latents and cached
+    scores (fit those first, with the same n/seed). Stored in the same file with the setting it was
+    fitted for (all W+ slots, its radius) as its edit setting."""
+    from modi.evaluation.gradient_direction import SUFFIX as GRAD_SUFFIX, SURROGATES
+    from modi.evaluation.path_direction import SUFFIX, path_direction
+
+    log = log or (lambda s: None)
+    names = [a for a in _canonical(attrs) if a in SURROGATES]
+    if not names:
+        return {}
+    params = _fit_params(model, n, seed, ratio)
+    scores = _load_scores(scores_path(ckpt), _score_params(params))
+    path = directions_path(ckpt)
+    stored = load_directions(path) if path.is_file() else {}
+    missing = [a for a in names if a not in scores or a not in stored]
+    if missing:
+        raise ModiError(f"no cached directions and scores of {missing} for n={n}, seed={seed}: fit the SVM "
+                        "directions first")
+    wn = _fitting_latents(model, n, seed).cpu().numpy().astype(np.float64)
+    out = {}
+    for a in names:
+        init = stored.get(a + GRAD_SUFFIX) or stored[a]
+        log(f"optimising the W+ path direction of {a} from its {init.metadata.get('method', 'svm')} direction")
+        d = path_direction(model, a, init, wn, scores[a], ratio=ratio, seed=seed, progress=progress, **options)
+        radius = d.metadata["path_radius"]
+        d = _describe(d, wn, scores[a], params)
+        # fitted for one setting, which it keeps: all slots at its radius (a calibration grid picks
+        # among settings by noise; --check --recalibrate still runs one on request)
+        d.metadata.update(edit_radius=radius, edit_radius_r0=radius, edit_slots=[0, model.n_latent])
+        out[a + SUFFIX] = d
+    save_directions(path, {**load_directions(path), **out})
+    return out
+
+
 def edit_scores(model, w: torch.Tensor, direction: Direction, attr: str, radius: float, steps: int = 7,
                 slots: tuple[int, int] | None = None) -> np.ndarray:
     """Scores (N, steps) of G(w + α n̂) for α ∈ linspace(−radius, radius, steps); w (N, D) in W.
-    ``slots`` = [lo, hi) moves only those W+ slots (None: all, i.e. an edit in W)."""
+    ``slots`` = [lo, hi) moves only those W+ slots (None: all, i.e. an edit in W); a W+ normal
+    (L, D) moves each slot by its own vector."""
     alphas = torch.as_tensor(np.linspace(-radius, radius, steps), dtype=w.dtype)
     n_hat = torch.as_tensor(direction.normal, dtype=w.dtype, device=w.device)
     L = model.n_latent
@@ -234,7 +273,13 @@ def calibrate_edit(model, direction: Direction, attr: str, n: int = 150, steps: 
     attr = ALIASES.get(attr, attr)
     L = model.n_latent
     spread = float(direction.metadata.get("distance_std") or 0.0) or 0.3
-    radii = list(radii) if radii is not None else [round(k * spread, 3) for k in (5, 10, 15, 20, 30)]
+    trained = direction.metadata.get("path_radius")   # a path direction was fitted for one radius
+    if radii is not None:
+        radii = list(radii)
+    elif trained:
+        radii = [round(k * float(trained), 3) for k in (0.6, 0.8, 1.0, 1.2)]
+    else:
+        radii = [round(k * spread, 3) for k in (5, 10, 15, 20, 30)]
     ends = sorted(set(slot_ends)) if slot_ends is not None else sorted({min(L, e) for e in (4, 6, 8, 10, 12, L)})
     tol = _tolerance(direction, attr)
     w = model.sample_w(seed + np.arange(n), 1.0)

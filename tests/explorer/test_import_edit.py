@@ -312,3 +312,34 @@ def test_variant_directions_score_their_base_attribute_and_read_as_such(tmp_path
     d = load_direction_set(tmp_path / "x.directions.safetensors", latent_dim=8)
     assert d.attrs["gradual_right_arm_lift.grad"] == "gradual_right_arm_lift"
     assert [short_name(k) for k in d.names] == ["R arm lift", "R arm lift (grad)", "hand height (orth)"]
+
+
+def test_w_plus_directions_load_and_move_each_slot_by_its_own_vector(tmp_path):
+    """A W+ ('.path') direction (L, D) loads beside W ones; steps add per-slot vectors on the chosen
+    slots only, mixed with W directions; a file for other slot counts is refused by name."""
+    from modi.directions import Direction, save_directions
+    from modi.errors import ModiError
+    from explorer.edits import apply_edit, edit_offset, load_direction_set
+    from explorer.widgets.edit import short_name
+
+    L, D = 5, 8
+    rng = np.random.default_rng(0)
+    plus = rng.standard_normal((L, D)).astype(np.float32)
+    flat = np.eye(D, dtype=np.float32)[0]
+    path = tmp_path / "x.directions.safetensors"
+    save_directions(path, {"gradual_right_arm_lift.path": Direction(plus, 0.0, 0.7, 0.6, 10,
+                                                                    attr="gradual_right_arm_lift"),
+                           "hand_height": Direction(flat, 0.0, 0.9, 0.8, 10, attr="hand_height")})
+    d = load_direction_set(path, latent_dim=D, n_latent=L)
+    assert short_name("gradual_right_arm_lift.path") == "R arm lift (path)"
+    assert d.attrs["gradual_right_arm_lift.path"] == "gradual_right_arm_lift" and d.cosine.shape == (2, 2)
+    assert edit_offset(d, {"hand_height": 2.0}, D).shape == (D,)
+    off = edit_offset(d, {"hand_height": 2.0, "gradual_right_arm_lift.path": -0.5}, D)
+    np.testing.assert_allclose(off, 2.0 * flat[None] - 0.5 * plus, atol=1e-6)
+    base = rng.standard_normal((3, L, D)).astype(np.float32)
+    w = apply_edit(base.copy(), off, 1, 3, rows=[0, 2])
+    np.testing.assert_allclose(w[[0, 2]][:, 1:4] - base[[0, 2]][:, 1:4], np.broadcast_to(off[1:4], (2, 3, D)),
+                               atol=1e-6)
+    assert np.array_equal(w[:, [0, 4]], base[:, [0, 4]]) and np.array_equal(w[1], base[1])
+    with pytest.raises(ModiError, match=r"gradual_right_arm_lift.path.*shape \(5, 8\)"):
+        load_direction_set(path, latent_dim=D, n_latent=L + 1)
