@@ -343,3 +343,26 @@ def test_w_plus_directions_load_and_move_each_slot_by_its_own_vector(tmp_path):
     assert np.array_equal(w[:, [0, 4]], base[:, [0, 4]]) and np.array_equal(w[1], base[1])
     with pytest.raises(ModiError, match=r"gradual_right_arm_lift.path.*shape \(5, 8\)"):
         load_direction_set(path, latent_dim=D, n_latent=L + 1)
+
+
+def test_response_curve_of_a_w_plus_direction_moves_each_slot_by_its_own_vector(tiny_ckpt, tmp_path):
+    """The curve of a W+ direction scores G(base + α n[lo..hi]) on the chosen slots only."""
+    from modi.attributes import score
+    from modi.directions import Direction, save_directions
+    from modi.model import Model
+    from explorer.edits import load_direction_set, response_curve, roles_for
+
+    model = Model.load(tiny_ckpt)
+    L, D = model.n_latent, model.latent_dim
+    plus = np.random.default_rng(1).standard_normal((L, D)).astype(np.float32)
+    path = tmp_path / "x.directions.safetensors"
+    save_directions(path, {"hand_height.path": Direction(plus, 0.0, 0.7, 0.6, 10, attr="hand_height")})
+    dset = load_direction_set(path, latent_dim=D, n_latent=L)
+    base = model.G.broadcast(model.sample_w(np.array([4]), 1.0))[0].detach().numpy()
+    cv = response_curve(model, dset, "hand_height.path", base, 1, 2, radius=3.0, steps=5)
+    w = np.repeat(base[None], 5, 0)
+    w[:, 1:3] += np.linspace(-3.0, 3.0, 5)[:, None, None] * plus[None, 1:3]
+    mb = model.synthesize(torch.as_tensor(w))
+    expect = score("hand_height", mb.joints, roles_for(model.skeleton.names), contacts=mb.contacts)
+    np.testing.assert_allclose(cv["scores"], expect, rtol=1e-5, atol=1e-6)
+    assert cv["slots"] == [1, 2] and np.ptp(cv["scores"]) > 0
