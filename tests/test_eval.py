@@ -324,3 +324,6 @@ def test_path_optimisation_lowers_its_objective_and_the_keep_term_holds_the_body
     n_kept, _ = optimise_path_direction(model, "gradual_right_arm_lift", init, radius=2.0, iters=25, batch=8,
                                         keep_weight=1e4, seed=5)
     assert loss(n_kept, 0.0)[1]["keep_rms_m"] < loss(n_free, 0.0)[1]["keep_rms_m"]
+    from modi.errors import ModiError
+    with pytest.raises(ModiError, match="odd number of steps"):   # the middle step must be the unedited motion
+        optimise_path_direction(model, "gradual_right_arm_lift", init, steps=6, iters=1)

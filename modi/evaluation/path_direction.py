@@ -91,8 +91,9 @@ def optimise_path_direction(model, attr: str, init: np.ndarray, radius: float = 
     norm √L, {"loss", "fall", "rise", "keep_rms_m"} of the last 20 steps, averaged)."""
     if attr not in SURROGATES:
         raise ModiError(f"no smooth twin of {attr!r} for a path direction (have: {', '.join(SURROGATES)})")
-    if not radius > 0 or steps < 2 or iters < 1 or batch < 1:
-        raise ModiError(f"path direction: radius > 0, steps ≥ 2, iters ≥ 1 and batch ≥ 1 needed "
+    if not radius > 0 or steps < 3 or steps % 2 == 0 or iters < 1 or batch < 1:
+        raise ModiError(f"path direction: radius > 0, an odd number of steps ≥ 3 (the middle one is the "
+                        f"unedited motion), iters ≥ 1 and batch ≥ 1 needed "
                         f"(got {radius}, {steps}, {iters}, {batch})")
     scale = float(np.sqrt(model.n_latent))
     v = initial_normal(model, init).requires_grad_(True)
