@@ -146,23 +146,39 @@ def _describe(d: Direction, w: np.ndarray, s: np.ndarray, params: dict) -> Direc
     return d
 
 
+def _smooth_twin_inputs(model, ckpt, attrs, n: int, seed: int, ratio: float, need_directions: bool):
+    """What the '.grad' and '.path' fits share: the requested attributes with a smooth twin, the
+    fitting params, their cached scores, the fitting latents (N, D) float64 and the stored
+    directions -> (names, params, scores, latents, stored); names is empty when none has a twin.
+    Raises ModiError when the SVM fit (scores, and with ``need_directions`` the SVM normals) is missing."""
+    from modi.evaluation.gradient_direction import SURROGATES
+
+    names = [a for a in _canonical(attrs) if a in SURROGATES]
+    params = _fit_params(model, n, seed, ratio)
+    if not names:
+        return [], params, {}, None, {}
+    scores = _load_scores(scores_path(ckpt), _score_params(params))
+    path = directions_path(ckpt)
+    stored = load_directions(path) if path.is_file() else {}
+    missing = [a for a in names if a not in scores or (need_directions and a not in stored)]
+    if missing:
+        what = "directions and scores" if need_directions else "scores"
+        raise ModiError(f"no cached {what} of {missing} for n={n}, seed={seed}: fit the SVM directions first")
+    wn = _fitting_latents(model, n, seed).cpu().numpy().astype(np.float64)
+    return names, params, scores, wn, stored
+
+
 def fit_gradient_directions(model, ckpt, attrs=None, n: int = 10000, seed: int = 0, ratio: float = 0.2,
                             n_gradient: int = 256, log=None) -> dict[str, Direction]:
     """'<attr>.grad' for each requested attribute with a smooth twin (modi.evaluation.gradient_direction):
     the mean unit gradient over ``n_gradient`` latents, measured on the SVM's fitting latents and
     cached scores (run :func:`fit_directions` with the same n/seed first) and stored in the same file."""
-    from modi.evaluation.gradient_direction import SUFFIX, SURROGATES, gradient_direction
+    from modi.evaluation.gradient_direction import SUFFIX, gradient_direction
 
     log = log or (lambda s: None)
-    names = [a for a in _canonical(attrs) if a in SURROGATES]
+    names, params, scores, wn, _ = _smooth_twin_inputs(model, ckpt, attrs, n, seed, ratio, need_directions=False)
     if not names:
         return {}
-    params = _fit_params(model, n, seed, ratio)
-    scores = _load_scores(scores_path(ckpt), _score_params(params))
-    missing = [a for a in names if a not in scores]
-    if missing:
-        raise ModiError(f"no cached scores of {missing} for n={n}, seed={seed}: fit the SVM directions first")
-    wn = _fitting_latents(model, n, seed).cpu().numpy().astype(np.float64)
     out = {}
     for a in names:
         log(f"mean gradient of the smooth {a} over {n_gradient} latents")
@@ -180,22 +196,14 @@ def fit_path_directions(model, ckpt, attrs=None, n: int = 10000, seed: int = 0, 
     stored '<attr>.grad' (else the SVM normal) and measured on the SVM's fitting latents and cached
     scores (fit those first, with the same n/seed). Stored in the same file with the setting it was
     fitted for (all W+ slots, its radius) as its edit setting."""
-    from modi.evaluation.gradient_direction import SUFFIX as GRAD_SUFFIX, SURROGATES
+    from modi.evaluation.gradient_direction import SUFFIX as GRAD_SUFFIX
     from modi.evaluation.path_direction import SUFFIX, path_direction
 
     log = log or (lambda s: None)
-    names = [a for a in _canonical(attrs) if a in SURROGATES]
+    names, params, scores, wn, stored = _smooth_twin_inputs(model, ckpt, attrs, n, seed, ratio, need_directions=True)
     if not names:
         return {}
-    params = _fit_params(model, n, seed, ratio)
-    scores = _load_scores(scores_path(ckpt), _score_params(params))
     path = directions_path(ckpt)
-    stored = load_directions(path) if path.is_file() else {}
-    missing = [a for a in names if a not in scores or a not in stored]
-    if missing:
-        raise ModiError(f"no cached directions and scores of {missing} for n={n}, seed={seed}: fit the SVM "
-                        "directions first")
-    wn = _fitting_latents(model, n, seed).cpu().numpy().astype(np.float64)
     out = {}
     for a in names:
         init = stored.get(a + GRAD_SUFFIX) or stored[a]
