@@ -157,9 +157,9 @@ def apply_edit(w_plus: np.ndarray, offset: np.ndarray | None, lo: int, hi: int, 
 
 
 def slot_part(vector: np.ndarray, lo: int, hi: int) -> np.ndarray:
-    """What a (D,) W vector or (L, D) W+ vector adds to slots lo..hi: (D,) or (hi − lo + 1, D)."""
+    """What a (D,) W vector or (L, D) W+ vector adds to slots lo..hi: (1, D) or (hi − lo + 1, D)."""
     v = np.asarray(vector)
-    return v if v.ndim == 1 else v[lo:hi + 1]
+    return v[None] if v.ndim == 1 else v[lo:hi + 1]
 
 
 # ------------------------------------------------------------------------------- scores
@@ -198,9 +198,7 @@ def response_curve(model, dset: DirectionSet, name: str, base_w_plus: np.ndarray
         raise ModiError("the attribute scores cannot find the body parts of this skeleton")
     alphas = np.linspace(-float(radius), float(radius), int(steps)).astype(np.float64)
     w = np.repeat(np.asarray(base_w_plus, np.float32)[None], len(alphas), 0)
-    part = slot_part(dset.normals[name], lo, hi).astype(np.float64)
-    w[:, lo:hi + 1] += (alphas.reshape(-1, *([1] * part.ndim)) * part).astype(np.float32).reshape(
-        len(alphas), -1, w.shape[-1])
+    w[:, lo:hi + 1] += (alphas[:, None, None] * slot_part(dset.normals[name], lo, hi)).astype(np.float32)
     if progress is not None:
         progress(0.1, f"response curve of {name}: synthesising {len(alphas)} motions")
     batch = model.synthesize(torch.as_tensor(w))

@@ -131,8 +131,9 @@ def cmd_directions(args) -> int:
                 bar.update(1)
                 bar.set_postfix(rise=f"{stats['rise']:.2f}", keep=f"{100 * stats['keep_rms_m']:.1f}cm")
 
-            paths = fit_path_directions(model, args.ckpt, [k for k in dirs if "." not in k], n=args.n, seed=args.seed, ratio=args.ratio,
-                                        log=log, progress=progress, iters=args.path_iters, radius=args.path_radius,
+            base = [k for k in dirs if "." not in k]   # the SVM directions, not their variants
+            paths = fit_path_directions(model, args.ckpt, base, n=args.n, seed=args.seed, ratio=args.ratio, log=log,
+                                        progress=progress, iters=args.path_iters, radius=args.path_radius,
                                         keep_weight=args.path_keep)
         for name, d in paths.items():
             st = d.metadata["path_stats"]

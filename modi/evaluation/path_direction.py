@@ -17,6 +17,8 @@ same scale as a unit direction in W applied to every slot.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import torch
 
@@ -28,6 +30,7 @@ from modi.motion import representation_to_joints
 
 PATH_SEED = 2_100_000_000   # apart from the fitting, check, calibration and gradient seeds
 SUFFIX = ".path"
+DEFAULT_RADIUS = 10.0      # the edit radius the direction is fitted for (and then edited at)
 FREE_LIMBS = {"gradual_right_arm_lift": ("r_clavicle", "r_upper_arm", "r_forearm", "r_hand")}
 
 
@@ -83,7 +86,7 @@ def path_objective(model, attr: str, normal: torch.Tensor, w: torch.Tensor, radi
                      rise_weight, keep_weight)
 
 
-def optimise_path_direction(model, attr: str, init: np.ndarray, radius: float = 10.0, steps: int = 7,
+def optimise_path_direction(model, attr: str, init: np.ndarray, radius: float = DEFAULT_RADIUS, steps: int = 7,
                             iters: int = 300, batch: int = 16, lr: float = 0.02, rise_weight: float = 1.0,
                             keep_weight: float = 5.0, seed: int = PATH_SEED, progress=None) -> tuple[np.ndarray, dict]:
     """Adam on n (L, D) for ``iters`` batches of ``batch`` fresh latents (seeds ``seed`` + i·batch + …),
@@ -123,16 +126,15 @@ def optimise_path_direction(model, attr: str, init: np.ndarray, radius: float = 
 
 
 def path_direction(model, attr: str, init: Direction, latents: np.ndarray, scores: np.ndarray,
-                   ratio: float = 0.2, seed: int = 0, progress=None, **options) -> Direction:
+                   ratio: float = 0.2, seed: int = 0, radius: float = DEFAULT_RADIUS, progress=None,
+                   **options) -> Direction:
     """'<attr>.path': :func:`optimise_path_direction` from ``init``'s normal, measured on the fitting
     latents (N, D) and scores (N,) like the SVM (through its W part, the sum over slots, as the
-    fitting latents are W codes). Its metadata holds the trained radius as ``edit_radius``."""
-    normal, stats = optimise_path_direction(model, attr, init.normal, progress=progress, **options)
-    d = score_normal(latents, scores, normal.sum(0), ratio=ratio, seed=seed, attr=attr)
-    d = Direction(normal=normal, offset=d.offset, val_accuracy=d.val_accuracy,
-                  remaining_accuracy=d.remaining_accuracy, n_train=d.n_train, attr=attr, metadata=d.metadata)
-    radius = float(options.get("radius", 10.0))
+    fitting latents are W codes). Its metadata holds the trained radius as ``path_radius``."""
+    normal, stats = optimise_path_direction(model, attr, init.normal, radius=radius, progress=progress, **options)
+    d = replace(score_normal(latents, scores, normal.sum(0), ratio=ratio, seed=seed, attr=attr), normal=normal)
     d.metadata.update(method="path", space="W+", path_seed=PATH_SEED, init=init.metadata.get("method", "svm"),
-                      path_options={k: (float(v) if isinstance(v, (int, float)) else v) for k, v in options.items()},
-                      path_stats=stats, path_radius=radius)
+                      path_options={"radius": float(radius),
+                                    **{k: (float(v) if isinstance(v, (int, float)) else v) for k, v in options.items()}},
+                      path_stats=stats, path_radius=float(radius))
     return d
