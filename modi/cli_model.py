@@ -85,6 +85,10 @@ def register(sub) -> None:
     p.add_argument("--sample-every", type=int, default=None)
     p.add_argument("--log-every", type=int, default=None)
     p.add_argument("--foot-weight", type=float, default=None, help="foot-skate loss weight (paper and default: 1, BVH units); with --resume, changes the saved run's")
+    p.add_argument("--g-lr", type=float, default=None, help="generator Adam lr (default 0.002); with --resume, "
+                   "changes the saved run's (e.g. halve both to settle a long run)")
+    p.add_argument("--d-lr", type=float, default=None, help="discriminator Adam lr (default 0.002); with --resume, "
+                   "changes the saved run's")
     p.add_argument("--foot-start", type=int, default=None, help="iteration at which the foot losses switch on")
     p.add_argument("--foot-ramp", type=int, default=None, help="iterations to ramp the foot losses to full weight")
     p.add_argument("--arch", choices=["skeleton", "non-skeleton"], default="skeleton",

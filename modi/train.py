@@ -61,8 +61,8 @@ class TrainConfig:
         return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
 
 
-RESUME_OVERRIDABLE = ("foot_weight", "foot_start", "foot_ramp", "d_contacts", "ckpt_every", "sample_every",
-                      "log_every")
+RESUME_OVERRIDABLE = ("foot_weight", "foot_start", "foot_ramp", "d_contacts", "g_lr", "d_lr", "ckpt_every",
+                      "sample_every", "log_every")
 
 
 def apply_overrides(cfg: TrainConfig, overrides: dict) -> TrainConfig:
@@ -180,6 +180,7 @@ class Trainer:
         self.elapsed = 0.0
         if resume_state is not None:
             self._restore(*resume_state)
+            self._set_learning_rates(g_ratio, d_ratio)  # the saved Adam state carries the old ones
         else:
             torch.manual_seed(self.tcfg.seed + 1000 * self.dist.rank)
         self.dist.broadcast(self.G)
@@ -296,6 +297,13 @@ class Trainer:
         meta["opt_g"], meta["opt_d"] = info_g, info_d
         save_checkpoint(path, tensors, meta)
         return path
+
+    def _set_learning_rates(self, g_ratio: float, d_ratio: float) -> None:
+        """Adam lr of G and D from the config (lazy-regularisation scaled), e.g. a lowered one on resume."""
+        for group in self.opt_g.param_groups:
+            group["lr"] = self.tcfg.g_lr * g_ratio
+        for group in self.opt_d.param_groups:
+            group["lr"] = self.tcfg.d_lr * d_ratio
 
     def _restore(self, tensors: dict, meta: dict) -> None:
         try:

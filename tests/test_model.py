@@ -226,3 +226,23 @@ def test_resume_can_change_the_loss_schedule_only(tiny_dataset, tmp_path):
     assert changed.iteration == kept.iteration == 1
     with pytest.raises(CheckpointError, match="batch"):
         apply_overrides(kept.tcfg, {"batch": 8})
+
+
+def test_resume_with_lower_learning_rates_reaches_the_optimisers(tiny_dataset, tmp_path):
+    """A --g-lr/--d-lr override on resume replaces the lr that the restored Adam state carries
+    (scaled for lazy regularisation as at the start), and a plain resume keeps the saved one."""
+    tr = small_trainer(tiny_dataset, tmp_path / "run", iters=1)
+    tr.run()
+    g_ratio = tr.tcfg.g_reg_every / (tr.tcfg.g_reg_every + 1)
+    d_ratio = tr.tcfg.d_reg_every / (tr.tcfg.d_reg_every + 1)
+    kept = Trainer(str(tiny_dataset), str(tmp_path / "run"), None, None, resume=True, progress=False)
+    assert kept.opt_g.param_groups[0]["lr"] == pytest.approx(0.002 * g_ratio)
+    lower = Trainer(str(tiny_dataset), str(tmp_path / "run"), None, None, resume=True, progress=False,
+                    overrides={"g_lr": 0.001, "d_lr": 0.0005})
+    assert lower.opt_g.param_groups[0]["lr"] == pytest.approx(0.001 * g_ratio)
+    assert lower.opt_d.param_groups[0]["lr"] == pytest.approx(0.0005 * d_ratio)
+    assert lower.opt_g.state, "the Adam moments are restored, not reset"
+    lower.step()
+    lower.save()
+    again = Trainer(str(tiny_dataset), str(tmp_path / "run"), None, None, resume=True, progress=False)
+    assert again.tcfg.g_lr == 0.001 and again.opt_d.param_groups[0]["lr"] == pytest.approx(0.0005 * d_ratio)
