@@ -78,10 +78,12 @@ def _generate(model, encoder, windows: np.ndarray, masks=None, optimize: int = 0
     x = torch.as_tensor(windows).float()
     m = None if masks is None else torch.as_tensor(masks).float()
     if optimize:
-        from .inversion import optimize_wplus
+        from .inversion import optimize_wplus, refine_wplus
 
-        init = invert(model, x, encoder, m) if from_encoder else None
-        w = optimize_wplus(model, x, optimize, init=init, mask=m)
+        if from_encoder:
+            w = refine_wplus(model, x, invert(model, x, encoder, m), optimize, mask=m)
+        else:
+            w = optimize_wplus(model, x, optimize, mask=m)
     else:
         w = invert(model, x, encoder, m)
     return model.synthesize_raw(w).cpu().double().numpy()

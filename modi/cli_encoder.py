@@ -226,7 +226,7 @@ def register(sub) -> None:
 
     p = _app(sub, "invert", "project a BVH into W+ and decode it: G(I(m))")
     p.add_argument("--optimize", type=int, default=0, metavar="STEPS", help="Adam on W+ instead of the encoder")
-    p.add_argument("--from-encoder", action="store_true", help="with --optimize: start from the encoder's W+")
+    p.add_argument("--from-encoder", action="store_true", help="with --optimize: refine the encoder's W+ (lr scaled to the step count; the world-space trajectory is fitted too)")
     p = _app(sub, "complete", "prediction from a prefix: keep the first N frames, generate the rest",
              "assets/encoder_prefix.safetensors, else assets/encoder.safetensors")
     p.add_argument("--prefix", type=int, required=True, help="frames kept exactly")

@@ -395,3 +395,27 @@ def test_half_precision_encoder_export_loads_and_agrees(setup, tmp_path):
     full, half = load_encoder(setup["enc"], setup["model"]), load_encoder(small, setup["model"])
     for (name, a), (_, b) in zip(full.state_dict().items(), half.state_dict().items()):
         assert torch.allclose(a.float(), b.float(), atol=2e-3, rtol=2e-3), name
+
+
+def test_refinement_from_a_near_code_keeps_the_trajectory(setup):
+    """refine_wplus from a perturbed W+ of a reachable target (G's own motion) lowers both errors,
+    and its global-position term changes the fit (it is no no-op) towards a smaller global error."""
+    from modi.inversion import pose_errors, refine_wplus
+
+    model = setup["model"]
+    torch.manual_seed(3)
+    w_true = model.broadcast(model.sample_w(range(4))) + 0.3 * torch.randn(4, model.n_latent, 32)
+    target = model.synthesize_raw(w_true).cpu()
+    start = w_true + 0.6 * torch.randn_like(w_true)
+
+    def errors(w):
+        e = pose_errors(model.synthesize_raw(w).cpu(), target, model.skeleton)
+        return float(e["mpjpe_cm"].mean()), float(e["mpjpe_global_cm"].mean())
+
+    before = errors(start)
+    refined = refine_wplus(model, target, start, 30, batch=4)
+    local_only = optimize_wplus(model, target, steps=30, lr=0.03, init=start, batch=4)
+    after, without = errors(refined), errors(local_only)
+    assert after[0] < before[0] and after[1] < before[1], (before, after)
+    assert (refined - local_only).abs().max() > 1e-4
+    assert after[1] <= without[1], (after, without)
