@@ -214,6 +214,7 @@ def test_applications_end_to_end(setup, tmp_path):
     a.write_text(walk_text(n_frames=96, seed=1))
     b.write_text(walk_text(n_frames=96, seed=2, turn=0.5))
     runs = {"invert": ["invert", a], "opt": ["invert", a, "--optimize", "3"],
+            "refine": ["invert", a, "--optimize", "3", "--from-encoder"],
             "complete": ["complete", a, "--prefix", 20],
             "inbetween": ["inbetween", a, "--keep", 10], "fuse": ["fuse", a, b, "--cut", 40],
             "denoise": ["denoise", a, "--sigma", 0.1, "--input-out", tmp_path / "noisy.bvh"],
