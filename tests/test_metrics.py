@@ -142,3 +142,23 @@ def test_root_speed_counts_horizontal_travel_only():
     assert root_speed(np.concatenate([walk, bob])) == pytest.approx(0.75)
     with pytest.raises(ModiError):
         root_speed(walk[0])
+
+
+def test_joint_accel_is_root_relative_and_sees_jitter():
+    """A body carried at constant acceleration has none relative to its root; a joint swinging as
+    A sin(ωt) has mean |a| ≈ (2/π) A ω² (units: m/s² at 30 fps); per-frame noise raises it."""
+    from modi.evaluation.metrics import joint_accel
+
+    t = np.arange(301) / 30.0
+    pos = np.zeros((2, 301, 2, 3))
+    pos[:, :, :, 0] = (0.5 * 3.0 * t ** 2)[None, :, None]       # root and child: 3 m/s² together
+    pos[1, :, 1, 1] = 0.2 * np.sin(2.0 * t)                       # child of clip 1 swings, ω = 2
+    acc = joint_accel(pos)
+    assert acc.shape == (2,) and acc[0] == pytest.approx(0.0, abs=1e-9)
+    # two joints, the root's relative acceleration is 0: the mean over joints halves the child's
+    assert acc[1] == pytest.approx(0.5 * (2 / np.pi) * 0.2 * 4.0, rel=0.02)
+    noisy = pos.copy()
+    noisy[:, :, 1] += np.random.default_rng(0).normal(0, 0.002, (2, 301, 3))
+    assert (joint_accel(noisy) > acc + 0.5).all()
+    with pytest.raises(ModiError, match="joint_accel"):
+        joint_accel(np.zeros((2, 10, 3)))

@@ -19,15 +19,16 @@ from modi.errors import SkeletonError
 from modi.evaluation import metrics as M
 from modi.evaluation.classifier import Classifier, windows_to_joints
 
-KEYS = ("fid", "kid", "precision", "recall", "diversity", "multimodality", "foot_skate_cm_s")
+KEYS = ("fid", "kid", "precision", "recall", "diversity", "multimodality", "foot_skate_cm_s", "root_speed_m_s",
+        "joint_accel_m_s2")
 SEED_STRIDE = 10_000_000
 
 
 @dataclass
 class FeatureSet:
     """Per-motion classifier features (N, D), predicted class ids (N,), feet (N, T, 2, 3) metres,
-    contacts (N, T, 2) in [0, 1], root (N, T, 3) metres; ``labels`` true classifier-label ids
-    (-1 = none) for real data."""
+    contacts (N, T, 2) in [0, 1], root (N, T, 3) metres, accel (N,) mean root-relative joint
+    acceleration m/s²; ``labels`` true classifier-label ids (-1 = none) for real data."""
 
     feat: np.ndarray
     pred: np.ndarray
@@ -36,6 +37,7 @@ class FeatureSet:
     labels: np.ndarray | None = None
     w: np.ndarray | None = None
     root: np.ndarray | None = None
+    accel: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.feat)
@@ -77,13 +79,14 @@ def real_features(dataset, split: str, clf: Classifier) -> FeatureSet:
     feet = joints[:, :, list(dataset.skeleton.feet)]
     contacts = np.stack([raw[:, j + 1, 0, :], raw[:, j + 2, 0, :]], axis=-1)
     labels = dataset_label_map(dataset, clf)[dataset.labels(split)]
-    return FeatureSet(feat, logits.argmax(1), feet, contacts, labels, root=joints[:, :, 0])
+    return FeatureSet(feat, logits.argmax(1), feet, contacts, labels, root=joints[:, :, 0],
+                      accel=M.joint_accel(joints))
 
 
 def generated_features(model, clf: Classifier, n: int = 2000, seed: int = 0, batch: int = 64,
                        truncation: float = 1.0, keep_w: bool = False) -> FeatureSet:
     """Generate ``n`` motions in batches of ``batch`` and featurise them (predicted contacts)."""
-    feats, preds, feet, contacts, ws, roots = [], [], [], [], [], []
+    feats, preds, feet, contacts, ws, roots, accels = [], [], [], [], [], [], []
     seeds = seed * SEED_STRIDE + np.arange(n)
     f = list(model.skeleton.feet)
     for i in range(0, n, batch):
@@ -94,12 +97,13 @@ def generated_features(model, clf: Classifier, n: int = 2000, seed: int = 0, bat
         preds.append(lg.argmax(1))
         feet.append(mb.joints[:, :, f])
         roots.append(mb.joints[:, :, 0])
+        accels.append(M.joint_accel(mb.joints))
         contacts.append(mb.contacts)
         if keep_w:
             ws.append(w.cpu().numpy())
     cat = np.concatenate
     return FeatureSet(cat(feats), cat(preds), cat(feet), cat(contacts), None, cat(ws) if keep_w else None,
-                      cat(roots))
+                      cat(roots), cat(accels))
 
 
 def compare(ref: FeatureSet, other: FeatureSet, seed: int = 0, kid_subsets: int = 100,
@@ -113,6 +117,7 @@ def compare(ref: FeatureSet, other: FeatureSet, seed: int = 0, kid_subsets: int 
         "multimodality": M.multimodality(other.feat, other.pred, 20, seed=seed),
         "foot_skate_cm_s": M.foot_skate(other.feet, other.contacts),
         "root_speed_m_s": M.root_speed(other.root) if other.root is not None else float("nan"),
+        "joint_accel_m_s2": float(other.accel.mean()) if other.accel is not None else float("nan"),
         "n": len(other),
     }
 
@@ -167,7 +172,8 @@ def format_table(result: dict) -> str:
     """Paper-Table-2-style text: one row per checkpoint plus the real TEST-vs-TRAIN floor."""
     cols = [("FID↓", "fid", "{:.2f}"), ("KID↓", "kid", "{:.3f}"), ("Prec↑", "precision", "{:.3f}"),
             ("Rec↑", "recall", "{:.3f}"), ("Div", "diversity", "{:.2f}"), ("MModal", "multimodality", "{:.2f}"),
-            ("Skate cm/s↓", "foot_skate_cm_s", "{:.2f}"), ("Root m/s", "root_speed_m_s", "{:.3f}")]
+            ("Skate cm/s↓", "foot_skate_cm_s", "{:.2f}"), ("Root m/s", "root_speed_m_s", "{:.3f}"),
+            ("Accel m/s²", "joint_accel_m_s2", "{:.2f}")]
     rows = [("real TEST vs TRAIN (floor)", result["real"])] + list(result["generated"].items())
     width = max(len(r[0]) for r in rows) + 2
     lines = ["".ljust(width) + "".join(h.rjust(12) for h, _, _ in cols)]

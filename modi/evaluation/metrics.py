@@ -213,3 +213,17 @@ def root_speed(root_pos, fps: float = 30.0) -> float:
     if p.shape[1] < 2:
         return 0.0
     return float(np.linalg.norm(np.diff(p[..., [0, 2]], axis=1), axis=-1).mean() * fps)
+
+
+def joint_accel(joints, fps: float = 30.0) -> np.ndarray:
+    """Per-motion mean joint acceleration (m/s²) of root-relative positions: joints (B, T, J, 3)
+    metres, joint 0 the root -> (B,). ‖p(t+1) − 2p(t) + p(t−1)‖·fps², averaged over frames and
+    joints. Jitter (frame-to-frame noise the data does not have) raises it; the classifier
+    features, the FID and the foot metrics hide it only in part."""
+    p = np.asarray(joints, dtype=np.float64)
+    if p.ndim != 4 or p.shape[-1] != 3:
+        raise ModiError(f"joint_accel: expected joints (B,T,J,3), got {p.shape}")
+    if p.shape[1] < 3:
+        return np.zeros(len(p))
+    rel = p - p[:, :, :1]
+    return np.linalg.norm(np.diff(rel, n=2, axis=1), axis=-1).mean(axis=(1, 2)) * fps ** 2
