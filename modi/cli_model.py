@@ -8,18 +8,19 @@ def cmd_train(args) -> int:
     import torch
 
     from .generator import ModelConfig
-    from .train import RESUME_OVERRIDABLE, TrainConfig, Trainer
+    from .train import MODEL_OVERRIDABLE, RESUME_OVERRIDABLE, TrainConfig, Trainer
 
     if args.threads:
         torch.set_num_threads(args.threads)
 
     mcfg = ModelConfig(arch=args.arch, scaler=args.scaler, n_inplace=args.inplace, width=args.width,
-                       n_mlp=args.n_mlp)
+                       n_mlp=args.n_mlp, output_blur=args.output_blur or 0.0)
     # Schedule flags left out (None) take TrainConfig's defaults; typed on a --resume, they change
     # the saved run's settings.
     given = {k: getattr(args, k) for k in RESUME_OVERRIDABLE if getattr(args, k) is not None}
     tcfg = TrainConfig(batch=args.batch, iters=args.iters, device=args.device, seed=args.seed,
                        minutes=args.minutes, **given)
+    given.update({k: getattr(args, k) for k in MODEL_OVERRIDABLE if getattr(args, k) is not None})
     trainer = Trainer(args.data, args.out, mcfg, tcfg, resume=args.resume, progress=not args.quiet,
                       overrides=given if args.resume else None)
     if trainer.dist.main and args.resume and given:
@@ -98,6 +99,9 @@ def register(sub) -> None:
     p.add_argument("--inplace", type=int, default=2, help="in-place convs per level (ablation: 1)")
     p.add_argument("--width", type=float, default=1.0, help="channel width multiplier")
     p.add_argument("--n-mlp", type=int, default=8, help="mapping network depth")
+    p.add_argument("--output-blur", type=float, default=None, metavar="SIGMA",
+                   help="not in the paper: fixed Gaussian low-pass (sigma in frames) on G's output in time, "
+                        "against jitter (default 0: none); with --resume, switches it on for the saved run")
     p.add_argument("--d-contacts", choices=("raw", "prob"), default=None,
                    help="what D sees of the contact channels: raw values, or σ(12(c-0.5)) for real and fake")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")

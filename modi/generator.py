@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-from .nn.layers import EqualLinear, FusedLeakyReLU, PixelNorm, upsample_time
+from .nn.layers import EqualLinear, FusedLeakyReLU, PixelNorm, gaussian_time_matrix, upsample_time
 from .nn.skeleton_conv import EntityLinear, SkeletonConv, SkeletonUpConv
 from .nn.topology import LevelTopology
 
@@ -29,6 +29,9 @@ class ModelConfig:
     scaler: str = "conv"          # or "pool" (skeleton unpooling + in-place conv)
     frames: int = 64
     features: int = 4
+    output_blur: float = 0.0      # not in the paper: sigma (frames) of a fixed Gaussian low-pass on the
+    #                               output in time (0: none); it removes the frame-to-frame jitter that
+    #                               the discriminator was slow to suppress, and adds no parameters
 
     def level_channels(self) -> list[int]:
         return [max(8, int(round(c * self.width))) for c in self.channels]
@@ -196,6 +199,8 @@ class Generator(nn.Module):
             slot += 1 + len(convs)
             motion = tom(x, wplus[:, slot], skip=motion)
             outs.append(motion)
+        if self.cfg.output_blur > 0:
+            motion = motion @ gaussian_time_matrix(motion.shape[-1], self.cfg.output_blur, motion.dtype, motion.device)
         if self.output_mask is not None:
             motion = motion * self.output_mask
         return (motion, outs) if return_levels else motion

@@ -63,6 +63,7 @@ class TrainConfig:
 
 RESUME_OVERRIDABLE = ("foot_weight", "foot_start", "foot_ramp", "d_contacts", "g_lr", "d_lr", "ckpt_every",
                       "sample_every", "log_every")
+MODEL_OVERRIDABLE = ("output_blur",)  # ModelConfig settings a resume may change (no weights depend on them)
 
 
 def apply_overrides(cfg: TrainConfig, overrides: dict) -> TrainConfig:
@@ -150,7 +151,10 @@ class Trainer:
             saved = TrainConfig.from_dict(meta["train"])
             if train_cfg is not None:  # allow extending the run / changing the time budget
                 saved.iters, saved.minutes = train_cfg.iters, train_cfg.minutes
-            train_cfg = apply_overrides(saved, overrides or {})
+            overrides = dict(overrides or {})
+            if "output_blur" in overrides:  # a fixed filter without weights: the saved ones still fit
+                model_cfg = replace(model_cfg, output_blur=float(overrides.pop("output_blur")))
+            train_cfg = apply_overrides(saved, overrides)
         self.mcfg = model_cfg or ModelConfig()
         self.tcfg = train_cfg or TrainConfig()
         self.device = resolve_device(self.tcfg.device)

@@ -246,3 +246,35 @@ def test_resume_with_lower_learning_rates_reaches_the_optimisers(tiny_dataset, t
     lower.save()
     again = Trainer(str(tiny_dataset), str(tmp_path / "run"), None, None, resume=True, progress=False)
     assert again.tcfg.g_lr == 0.001 and again.opt_d.param_groups[0]["lr"] == pytest.approx(0.0005 * d_ratio)
+
+
+def test_output_blur_low_passes_the_motion_without_new_weights(tiny_dataset, tmp_path):
+    """output_blur is a fixed Gaussian in time on G's output: the same weights give a motion with
+    far less power at high frequencies, constants and the state-dict keys stay; a resume can switch it on and
+    the exported model keeps it."""
+    from dataclasses import replace
+
+    from modi.checkpoint import export_generator
+
+    tr = small_trainer(tiny_dataset, tmp_path / "run", iters=1)
+    tr.run()
+    plain = tr.G_ema
+    blurred = Generator(replace(tr.mcfg, output_blur=1.5), topology_for(tr.mcfg, tr.skeleton))
+    assert blurred.state_dict().keys() == plain.state_dict().keys()
+    blurred.load_state_dict(plain.state_dict())
+    torch.manual_seed(0)
+    w = plain.mapping(torch.randn(4, plain.cfg.latent_dim))
+    with torch.no_grad():
+        a, b = plain.synthesis(w), blurred.synthesis(w)
+    hann = torch.hann_window(a.shape[-1], periodic=False)
+    high = lambda x: torch.fft.rfft((x - x.mean(-1, keepdim=True)) * hann, dim=-1)[..., 16:].abs().pow(2).sum()
+    assert high(b) < 0.1 * high(a)  # above a quarter cycle per frame, the Gaussian passes < 1 %
+    assert torch.allclose(a.mean(-1), b.mean(-1), atol=0.15)  # a low-pass, not a rescale
+    resumed = Trainer(str(tiny_dataset), str(tmp_path / "run"), None, None, resume=True, progress=False,
+                      overrides={"output_blur": 1.5, "g_lr": 0.001})
+    assert resumed.G.cfg.output_blur == 1.5 and resumed.G_ema.cfg.output_blur == 1.5
+    assert resumed.tcfg.g_lr == 0.001
+    resumed.step()
+    resumed.save()
+    export_generator(tmp_path / "run" / "checkpoint.safetensors", tmp_path / "g.safetensors")
+    assert Model.load(tmp_path / "g.safetensors").G.cfg.output_blur == 1.5

@@ -81,6 +81,21 @@ def _fir_matrix(n_in: int, pad: tuple[int, int], gain: float, up: bool, dtype, d
     return m
 
 
+def gaussian_time_matrix(n: int, sigma: float, dtype=torch.float32, device=None) -> torch.Tensor:
+    """(n, n) matrix M so that x @ M low-passes the last (time) axis of x with a Gaussian of
+    ``sigma`` frames, truncated at 3 sigma; near the ends the taps that fall outside are dropped and
+    the rest renormalised, so a constant signal stays exactly constant."""
+    key = ("gauss", n, float(sigma), dtype, device)
+    m = _FIR_CACHE.get(key)
+    if m is None:
+        t = torch.arange(n, dtype=torch.float64)
+        k = torch.exp(-0.5 * ((t[:, None] - t[None, :]) / sigma) ** 2)
+        k = k * ((t[:, None] - t[None, :]).abs() <= 3 * sigma)
+        m = (k / k.sum(0, keepdim=True)).to(dtype=dtype, device=device).contiguous()  # column o: weights of output o
+        _FIR_CACHE[key] = m
+    return m
+
+
 def blur_time(x: torch.Tensor, pad: tuple[int, int], gain: float = 1.0) -> torch.Tensor:
     """[1,3,3,1]/8 * gain FIR along the last (time) axis with zero padding ``pad``."""
     return x @ _fir_matrix(x.shape[-1], pad, gain, False, x.dtype, x.device)
