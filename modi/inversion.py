@@ -67,12 +67,12 @@ def optimize_wplus(model, raw, steps: int = 1000, lr: float = 0.1, pos_weight: f
             rec = ((pred - tgt) ** 2 * m).sum(dim=(1, 2, 3)) / (m.sum(dim=(1, 2, 3)) * tgt.shape[1] * tgt.shape[2])
             pos_p = local_positions_cm(norm.denormalize(pred), sk)
             mt = m[:, 0, 0, :, None, None]
-            pos = ((pos_p - pos_t) ** 2 * mt).sum(dim=(1, 2, 3)) / (mt.sum(dim=(1, 2, 3)) * pos_t.shape[2] * 3)
+            n_coords = mt.sum(dim=(1, 2, 3)) * pos_t.shape[2] * 3
+            loss = rec + pos_weight * ((pos_p - pos_t) ** 2 * mt).sum(dim=(1, 2, 3)) / n_coords
             if global_weight:
                 glob_p = _global_positions_cm(norm.denormalize(pred), sk)
-                pos = pos + (global_weight / pos_weight) * (((glob_p - glob_t) ** 2 * mt).sum(dim=(1, 2, 3))
-                                                            / (mt.sum(dim=(1, 2, 3)) * pos_t.shape[2] * 3))
-            loss = (rec + pos_weight * pos).sum()
+                loss = loss + global_weight * ((glob_p - glob_t) ** 2 * mt).sum(dim=(1, 2, 3)) / n_coords
+            loss = loss.sum()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
