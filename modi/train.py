@@ -152,8 +152,8 @@ class Trainer:
             if train_cfg is not None:  # allow extending the run / changing the time budget
                 saved.iters, saved.minutes = train_cfg.iters, train_cfg.minutes
             overrides = dict(overrides or {})
-            if "output_blur" in overrides:  # a fixed filter without weights: the saved ones still fit
-                model_cfg = replace(model_cfg, output_blur=float(overrides.pop("output_blur")))
+            model_changes = {k: overrides.pop(k) for k in MODEL_OVERRIDABLE if k in overrides}
+            model_cfg = replace(model_cfg, **model_changes)  # none of them has weights: the saved ones fit
             train_cfg = apply_overrides(saved, overrides)
         self.mcfg = model_cfg or ModelConfig()
         self.tcfg = train_cfg or TrainConfig()
