@@ -20,8 +20,7 @@ from .motion import representation_to_joints, split_representation
 def pose_errors(raw_pred: torch.Tensor, raw_gt: torch.Tensor, skeleton) -> dict[str, torch.Tensor]:
     """raw (B, E, 4, T) pairs -> per-clip (B,) mpjpe_cm, mpjpe_global_cm, rot_deg (float64 FK)."""
     p, g = torch.as_tensor(raw_pred).double().cpu(), torch.as_tensor(raw_gt).double().cpu()
-    cm = skeleton.unit_to_metre * 100.0
-    jp, jg = representation_to_joints(p, skeleton) * cm, representation_to_joints(g, skeleton) * cm
+    jp, jg = _global_positions_cm(p, skeleton), _global_positions_cm(g, skeleton)
     local = ((jp - jp[..., :1, :]) - (jg - jg[..., :1, :])).norm(dim=-1).mean(dim=(1, 2))
     glob = (jp - jg).norm(dim=-1).mean(dim=(1, 2))
     qp, _, _ = split_representation(p, skeleton.num_joints)
@@ -53,8 +52,9 @@ def optimize_wplus(model, raw, steps: int = 1000, lr: float = 0.1, pos_weight: f
         tgt = target[i:i + batch]
         m = torch.ones(len(tgt), tgt.shape[-1]) if mask is None else mask[i:i + batch].float()
         m = m.to(tgt.device)[:, None, None, :]
-        pos_t = local_positions_cm(norm.denormalize(tgt), sk)
-        glob_t = _global_positions_cm(norm.denormalize(tgt), sk) if global_weight else None
+        raw_t = norm.denormalize(tgt)
+        pos_t = local_positions_cm(raw_t, sk)
+        glob_t = _global_positions_cm(raw_t, sk) if global_weight else None
         w0 = model.w_avg.expand(len(tgt), model.n_latent, -1) if init is None else init[i:i + batch]
         w = w0.detach().clone().to(tgt.device).requires_grad_(True)
         opt = torch.optim.Adam([w], lr=lr, betas=(0.9, 0.999))
@@ -65,12 +65,13 @@ def optimize_wplus(model, raw, steps: int = 1000, lr: float = 0.1, pos_weight: f
             opt.param_groups[0]["lr"] = lr * ramp if schedule else lr
             pred = model.G.synthesis(w)
             rec = ((pred - tgt) ** 2 * m).sum(dim=(1, 2, 3)) / (m.sum(dim=(1, 2, 3)) * tgt.shape[1] * tgt.shape[2])
-            pos_p = local_positions_cm(norm.denormalize(pred), sk)
+            raw_p = norm.denormalize(pred)
+            pos_p = local_positions_cm(raw_p, sk)
             mt = m[:, 0, 0, :, None, None]
             n_coords = mt.sum(dim=(1, 2, 3)) * pos_t.shape[2] * 3
             loss = rec + pos_weight * ((pos_p - pos_t) ** 2 * mt).sum(dim=(1, 2, 3)) / n_coords
             if global_weight:
-                glob_p = _global_positions_cm(norm.denormalize(pred), sk)
+                glob_p = _global_positions_cm(raw_p, sk)
                 loss = loss + global_weight * ((glob_p - glob_t) ** 2 * mt).sum(dim=(1, 2, 3)) / n_coords
             loss = loss.sum()
             opt.zero_grad(set_to_none=True)
@@ -108,7 +109,7 @@ def _synth(model, wplus, batch: int = 32) -> torch.Tensor:
 def joint_speed_stats(raw: torch.Tensor, skeleton) -> tuple[torch.Tensor, torch.Tensor]:
     """raw (B, E, 4, T) -> per-frame max-over-joints speed (B, T-1) cm/frame and velocity jump
     |v(t+1) - v(t)| (B, T-2) cm/frame², global positions."""
-    j = representation_to_joints(torch.as_tensor(raw).double(), skeleton) * (skeleton.unit_to_metre * 100.0)
+    j = _global_positions_cm(torch.as_tensor(raw).double(), skeleton)
     v = j[:, 1:] - j[:, :-1]
     return v.norm(dim=-1).amax(-1), (v[:, 1:] - v[:, :-1]).norm(dim=-1).amax(-1)
 
