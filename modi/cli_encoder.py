@@ -90,7 +90,8 @@ def cmd_train_encoder(args) -> int:
     from .train_encoder import EncoderTrainConfig, EncoderTrainer
 
     _threads(args)
-    widths = {k: v for k, v in (("reduce", args.reduce), ("hidden", args.hidden), ("fine", args.fine)) if v is not None}
+    widths = {k: v for k, v in (("reduce", args.reduce), ("hidden", args.hidden), ("fine", args.fine),
+                                             ("slot_rank", args.slot_rank)) if v is not None}
     ecfg = EncoderConfig(level=args.level, mask=args.mask, unmasked=args.unmasked, **widths)
     tcfg = EncoderTrainConfig(batch=args.batch, iters=args.iters, lr=args.lr, minutes=args.minutes or None,
                               seed=args.seed,
@@ -200,6 +201,9 @@ def register(sub) -> None:
     p.add_argument("--fine", type=int, default=None,
                    help="finer backbone levels whose features also feed the trunk (default 0); their weights "
                         "start at zero, so --init from a plain encoder starts from its function")
+    p.add_argument("--slot-rank", type=int, default=None,
+                   help="rank of a small nonlinear head per W+ slot beside its linear one (default 0: none); it "
+                        "starts at zero, so --init from an encoder without one starts from its function")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
     p.add_argument("--ckpt-every", type=int, default=250)

@@ -44,6 +44,8 @@ class EncoderConfig:
     hidden: int = 512     # shared trunk width
     fine: int = 0         # finer levels (level+1 .. level+fine) whose features also feed the trunk
     fine_reduce: int = 32  # their channels after the 1x1 reduction (then pooled to the level's frames)
+    slot_rank: int = 0    # > 0: each W+ slot also gets a small nonlinear head (trunk -> rank -> D) beside
+    #                        its linear one, zero at the start; lifts the outputs off one 512-d affine span
     mask: str = "none"    # training mask: none | prefix:N | inbetween:N (N or A-B, frames)
     unmasked: float = 0.0  # share of training windows shown whole under a mask spec: > 0 trains one
     #                        encoder for both inversion and the masked task
@@ -140,9 +142,20 @@ class Encoder(nn.Module):
         self.head_weight = nn.Parameter(torch.zeros(n_latent, d, self.cfg.hidden))
         self.head_bias = nn.Parameter(torch.zeros(n_latent, d))
         self.head_scale = 1.0 / self.cfg.hidden ** 0.5
+        r = self.cfg.slot_rank
+        if r < 0:
+            raise ValueError(f"encoder slot rank must be >= 0, got {r}")
+        if r:  # equalised-lr weights (scaled at run time), like EqualLinear; the output half starts at zero
+            self.slot_in = nn.Parameter(torch.randn(n_latent, r, self.cfg.hidden))
+            self.slot_in_bias = nn.Parameter(torch.zeros(n_latent, r))
+            self.slot_out = nn.Parameter(torch.zeros(n_latent, d, r))
         self.register_buffer("w_avg", w_avg.detach().clone().float().reshape(d))
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        return self.head(self.code(x, mask))
+
+    def code(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """The trunk's code h (B, hidden) of normalised motion (B, E, K, T) [+ mask (B, T)]."""
         if mask is None:
             mask = x.new_ones(x.shape[0], x.shape[-1])
         m = mask.to(x.dtype)[:, None, None, :].expand(-1, x.shape[1], 1, -1)
@@ -152,9 +165,20 @@ class Encoder(nn.Module):
         pre = F.linear(coarse, t.weight) * t.scale
         if self.fine_levels:
             pre = pre + self.fine_trunk(self._fine_features(feats))
-        h = fused_leaky_relu(pre, t.bias * t.lr_mul, channel_dim=-1)
+        return fused_leaky_relu(pre, t.bias * t.lr_mul, channel_dim=-1)
+
+    def head(self, h: torch.Tensor) -> torch.Tensor:
+        """code h (B, hidden) -> W+ (B, n_latent, D): affine in h, plus the slot heads if any."""
         offset = F.linear(h * self.head_scale, self.head_weight.flatten(0, 1)).view(-1, *self.head_bias.shape)
+        if self.cfg.slot_rank:
+            offset = offset + self._slot_offsets(h)
         return self.w_avg + offset + self.head_bias
+
+    def _slot_offsets(self, h: torch.Tensor) -> torch.Tensor:
+        """Per-slot nonlinear heads: h (B, hidden) -> (B, n_latent, D)."""
+        u = torch.einsum("bh,srh->bsr", h, self.slot_in) * self.head_scale + self.slot_in_bias
+        u = F.leaky_relu(u, 0.2) * 2 ** 0.5
+        return torch.einsum("bsr,sdr->bsd", u, self.slot_out) * self.cfg.slot_rank ** -0.5
 
     def _fine_features(self, feats: list) -> torch.Tensor:
         """Finer levels' features (finest first in ``feats``), reduced and average-pooled in time to the

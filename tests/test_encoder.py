@@ -205,6 +205,42 @@ def test_init_widens_the_head_keeping_the_backbone(setup, tmp_path, capsys):
                                    n_mlp=1), TrainConfig(iters=0, device="cpu"), progress=False).save())
         init_from(build_encoder(small), setup["enc"], small)
 
+def test_slot_heads_start_at_zero_learn_and_leave_the_linear_span(setup, tmp_path):
+    model = setup["model"]
+    from modi.data import load_dataset
+    from modi.train_encoder import init_from
+
+    start = load_encoder(setup["enc"], model)
+    slot = build_encoder(model, EncoderConfig(slot_rank=8))
+    report = init_from(slot, setup["enc"], model)
+    assert sorted(report["fresh"]) == ["slot_in", "slot_in_bias", "slot_out"]
+    raw = torch.as_tensor(load_dataset(setup["data"]).train[:3])
+    np.testing.assert_allclose(invert(model, raw, slot).numpy(), invert(model, raw, start).numpy(), atol=1e-6)
+    slot.train().requires_grad_(True)
+    x = torch.randn(6, raw.shape[1], raw.shape[2], 64)
+    slot(x).square().sum().backward()
+    assert slot.slot_out.grad.abs().sum() > 0          # the zero half learns
+    with torch.no_grad():   # a linear head keeps midpoints of codes at midpoints of W+; slot heads need not
+        h = slot.code(x)
+        mid = (h[:3] + h[3:]) / 2
+        gap = lambda e: (e.head(mid) - (e.head(h[:3]) + e.head(h[3:])) / 2).abs().max().item()
+        assert gap(start) < 1e-5
+        slot.slot_out.normal_()
+        assert gap(slot) > 1e-2
+    with pytest.raises(ValueError, match="slot rank must be >= 0"):
+        build_encoder(model, EncoderConfig(slot_rank=-1))
+    out = tmp_path / "slot"
+    assert main(["train-encoder", "--gen", str(setup["gen"]), "--data", str(setup["data"]), "--out", str(out),
+                 "--init", str(setup["enc"]), "--slot-rank", "8", "--iters", "2", "--minutes", "0",
+                 "--batch", "4", "--device", "cpu", "--quiet"]) == 0
+    trained = load_encoder(out / "encoder.safetensors", model)
+    assert trained.cfg.slot_rank == 8 and trained.slot_out.abs().sum() > 0
+    again = tmp_path / "slot_half.safetensors"
+    assert main(["export", "--ckpt", str(out / "encoder.safetensors"), "--out", str(again)]) == 0
+    np.testing.assert_allclose(invert(model, raw, load_encoder(again, model)).numpy(),
+                               invert(model, raw, trained).numpy(), atol=2e-2)
+
+
 def _cli(setup, *argv):
     return main([*map(str, argv), "--gen", str(setup["gen"]), "--encoder", str(setup["enc"])])
 

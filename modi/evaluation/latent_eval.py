@@ -53,7 +53,7 @@ def _load_scores(path: Path, params: dict) -> dict[str, np.ndarray]:
         with np.load(path, allow_pickle=False) as z:
             if json.loads(str(z["params"])) != params:
                 return {}
-            return {k: z[k] for k in z.files if k != "params"}
+            return {k: z[k].astype(np.float64) for k in z.files if k != "params"}
     except (OSError, ValueError, KeyError):
         return {}
 
@@ -61,8 +61,9 @@ def _load_scores(path: Path, params: dict) -> dict[str, np.ndarray]:
 def _save_scores(path: Path, params: dict, scores: dict[str, np.ndarray]) -> None:
     from modi.atomic import atomic_path
 
-    with atomic_path(path, suffix=".npz") as tmp:
-        np.savez(tmp, params=np.array(json.dumps(params)), **scores)
+    with atomic_path(path, suffix=".npz") as tmp:  # float32 halves the file; scores need no more precision
+        np.savez(tmp, params=np.array(json.dumps(params)),
+                 **{k: np.asarray(v, dtype=np.float32) for k, v in scores.items()})
 
 
 def _fit_params(model, n: int, seed: int, ratio: float) -> dict:
