@@ -91,7 +91,7 @@ def cmd_train_encoder(args) -> int:
 
     _threads(args)
     widths = {k: v for k, v in (("reduce", args.reduce), ("hidden", args.hidden), ("fine", args.fine),
-                                             ("slot_rank", args.slot_rank)) if v is not None}
+                                ("slot_rank", args.slot_rank)) if v is not None}
     ecfg = EncoderConfig(level=args.level, mask=args.mask, unmasked=args.unmasked, **widths)
     tcfg = EncoderTrainConfig(batch=args.batch, iters=args.iters, lr=args.lr, minutes=args.minutes or None,
                               seed=args.seed,

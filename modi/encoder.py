@@ -45,7 +45,7 @@ class EncoderConfig:
     fine: int = 0         # finer levels (level+1 .. level+fine) whose features also feed the trunk
     fine_reduce: int = 32  # their channels after the 1x1 reduction (then pooled to the level's frames)
     slot_rank: int = 0    # > 0: each W+ slot also gets a small nonlinear head (trunk -> rank -> D) beside
-    #                        its linear one, zero at the start; lifts the outputs off one 512-d affine span
+    #                        its linear one, zero at the start; lifts the outputs off one hidden-d affine span
     mask: str = "none"    # training mask: none | prefix:N | inbetween:N (N or A-B, frames)
     unmasked: float = 0.0  # share of training windows shown whole under a mask spec: > 0 trains one
     #                        encoder for both inversion and the masked task

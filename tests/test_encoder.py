@@ -205,6 +205,7 @@ def test_init_widens_the_head_keeping_the_backbone(setup, tmp_path, capsys):
                                    n_mlp=1), TrainConfig(iters=0, device="cpu"), progress=False).save())
         init_from(build_encoder(small), setup["enc"], small)
 
+
 def test_slot_heads_start_at_zero_learn_and_leave_the_linear_span(setup, tmp_path):
     model = setup["model"]
     from modi.data import load_dataset
