@@ -91,7 +91,7 @@ def cmd_train_encoder(args) -> int:
 
     _threads(args)
     widths = {k: v for k, v in (("reduce", args.reduce), ("hidden", args.hidden), ("fine", args.fine),
-                                ("slot_rank", args.slot_rank)) if v is not None}
+                                ("slot_rank", args.slot_rank), ("passes", args.passes)) if v is not None}
     ecfg = EncoderConfig(level=args.level, mask=args.mask, unmasked=args.unmasked, **widths)
     tcfg = EncoderTrainConfig(batch=args.batch, iters=args.iters, lr=args.lr, minutes=args.minutes or None,
                               seed=args.seed,
@@ -204,6 +204,10 @@ def register(sub) -> None:
     p.add_argument("--slot-rank", type=int, default=None,
                    help="rank of a small nonlinear head per W+ slot beside its linear one (default 0: none); it "
                         "starts at zero, so --init from an encoder without one starts from its function")
+    p.add_argument("--passes", type=int, default=None,
+                   help="encoder passes (default 1); each later pass also reads the residual x - G(w) of the "
+                        "pass before, through input weights that start at zero, so --init keeps ENC's function "
+                        "(each pass costs one more generator forward at inversion)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto")
     p.add_argument("--ckpt-every", type=int, default=250)

@@ -83,8 +83,10 @@ class DiscriminatorBackbone(nn.Module):
             cin = cout
         self.out_channels = cin
 
-    def forward(self, x):
-        feats = [self.from_act(self.from_motion(x))]
+    def forward(self, x, offset: torch.Tensor | None = None):
+        """``offset`` (B, E_finest, C_finest, T), if given, joins the first layer before its activation."""
+        pre = self.from_motion(x)
+        feats = [self.from_act(pre if offset is None else pre + offset)]
         for block in self.blocks:
             feats.append(block(feats[-1]))
         return feats

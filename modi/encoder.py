@@ -6,7 +6,8 @@ the real data). A small head (per-entity 1x1 reduction, one shared linear, one l
 slot) predicts offsets from w̄, zero-initialised so an untrained encoder returns w̄ exactly.
 With ``fine`` > 0 the features of that many finer levels (more entities, more frames: the
 hands and feet apart from the arms and legs) also feed the trunk, through weights that start
-at zero.
+at zero. With ``passes`` > 1 the same network runs again, reading also the residual x - G(w) of
+its previous pass (ReStyle-like feedback) through per-entity input weights that start at zero.
 
 The encoder reads the normalised motion with masked frames zeroed plus one extra input feature,
 the mask itself (1 = known frame), so a zeroed frame is never confused with the mean pose.
@@ -46,6 +47,8 @@ class EncoderConfig:
     fine_reduce: int = 32  # their channels after the 1x1 reduction (then pooled to the level's frames)
     slot_rank: int = 0    # > 0: each W+ slot also gets a small nonlinear head (trunk -> rank -> D) beside
     #                        its linear one, zero at the start; lifts the outputs off one hidden-d affine span
+    passes: int = 1       # > 1: each later pass also reads the residual x - G(w) of the pass before it
+    #                        (ReStyle-like feedback, the same weights), through input weights that start at zero
     mask: str = "none"    # training mask: none | prefix:N | inbetween:N (N or A-B, frames)
     unmasked: float = 0.0  # share of training windows shown whole under a mask spec: > 0 trains one
     #                        encoder for both inversion and the masked task
@@ -149,17 +152,32 @@ class Encoder(nn.Module):
             self.slot_in = nn.Parameter(torch.randn(n_latent, r, self.cfg.hidden))
             self.slot_in_bias = nn.Parameter(torch.zeros(n_latent, r))
             self.slot_out = nn.Parameter(torch.zeros(n_latent, d, r))
+        if self.cfg.passes < 1:
+            raise ValueError(f"encoder passes must be >= 1, got {self.cfg.passes}")
+        if self.cfg.passes > 1:  # the residual's per-entity input weights; zero, so pass 2 starts as pass 1
+            self.feedback_in = EntityLinear(gcfg.features, gcfg.level_channels()[-1], topology[-1].n_entities,
+                                            shared=shared)
+            nn.init.zeros_(self.feedback_in.weight)
         self.register_buffer("w_avg", w_avg.detach().clone().float().reshape(d))
 
-    def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        return self.head(self.code(x, mask))
+    def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None,
+                residual: torch.Tensor | None = None) -> torch.Tensor:
+        """One pass; ``residual`` (B, E, K, T) = x - G(w) of the previous pass (see ``encode_passes``)."""
+        return self.head(self.code(x, mask, residual))
 
-    def code(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        """The trunk's code h (B, hidden) of normalised motion (B, E, K, T) [+ mask (B, T)]."""
+    def code(self, x: torch.Tensor, mask: torch.Tensor | None = None,
+             residual: torch.Tensor | None = None) -> torch.Tensor:
+        """The trunk's code h (B, hidden) of normalised motion (B, E, K, T) [+ mask (B, T)] [+ the
+        previous pass's residual (B, E, K, T), read on the known frames only]."""
         if mask is None:
             mask = x.new_ones(x.shape[0], x.shape[-1])
         m = mask.to(x.dtype)[:, None, None, :].expand(-1, x.shape[1], 1, -1)
-        feats = self.backbone(torch.cat([x * m, m], dim=2))
+        offset = None
+        if residual is not None:
+            if self.cfg.passes < 2:
+                raise ValueError("this encoder was built for one pass: it has no residual input")
+            offset = self.feedback_in(residual * m)
+        feats = self.backbone(torch.cat([x * m, m], dim=2), offset)
         coarse = self.reduce_act(self.reduce(feats[-1])).flatten(1)
         t = self.trunk  # EqualLinear with its activation, opened so the finer levels join before it
         pre = F.linear(coarse, t.weight) * t.scale
@@ -189,6 +207,23 @@ class Encoder(nn.Module):
             b, e, c, t = f.shape
             out.append(f.reshape(b, e, c, self.frames, t // self.frames).mean(-1).flatten(1))
         return torch.cat(out, dim=1)
+
+
+def encode_passes(enc: Encoder, synthesis, x: torch.Tensor, mask: torch.Tensor | None = None,
+                  passes: int | None = None, decode_last: bool = True) -> list[tuple[torch.Tensor, torch.Tensor | None]]:
+    """All of ``enc``'s passes (default ``enc.cfg.passes``) on normalised x (B, E, K, T) [+ mask (B, T)]:
+    pass k + 1 reads x - synthesis(w_k), detached, as ReStyle does between its iterations.
+    -> [(W+ (B, n_latent, D), synthesis(W+) (B, E, K, T))] per pass; the last decoding is None unless
+    ``decode_last`` (inversion decodes its result itself)."""
+    passes = enc.cfg.passes if passes is None else passes
+    out, residual = [], None
+    for k in range(passes):
+        w = enc(x, mask, residual)
+        pred = synthesis(w) if decode_last or k < passes - 1 else None
+        out.append((w, pred))
+        if pred is not None:
+            residual = (x - pred).detach()
+    return out
 
 
 def build_encoder(model, cfg: EncoderConfig | None = None) -> Encoder:
@@ -281,7 +316,8 @@ def invert(model, raw, encoder: Encoder | None = None, mask: torch.Tensor | None
             _DEFAULT[key] = load_encoder(path, model)
         encoder = _DEFAULT[key]
     x = prepare_input(model, raw)
-    outs = [encoder(x[i:i + batch], None if mask is None else mask[i:i + batch].to(x.device))
+    outs = [encode_passes(encoder, model.G.synthesis, x[i:i + batch],
+                          None if mask is None else mask[i:i + batch].to(x.device), decode_last=False)[-1][0]
             for i in range(0, len(x), batch)]
     return torch.cat(outs)
 

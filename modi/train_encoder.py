@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from .checkpoint import optimizer_from_flat, optimizer_to_flat, unprefixed
 from .data import Dataset, load_dataset
-from .encoder import (EncoderConfig, build_encoder, check_generator, encoder_losses, parse_mask,
+from .encoder import (EncoderConfig, build_encoder, check_generator, encode_passes, encoder_losses, parse_mask,
                       read_encoder_file, sample_mask, save_encoder)
 from .errors import CheckpointError, DataError
 from .model import Model
@@ -139,8 +139,12 @@ class EncoderTrainer:
         idx = torch.randint(0, len(self.train), (c.batch,))
         target = self.train[idx.to(self.device)]
         mask = sample_mask(self.ecfg.mask, c.batch, target.shape[-1], unmasked=self.ecfg.unmasked).to(self.device)
-        pred = self.model.G.synthesis(self.enc(target, mask))
-        losses = encoder_losses(pred, target, self.model.normalizer, self.model.skeleton, c.weights())
+        passes = [encoder_losses(pred, target, self.model.normalizer, self.model.skeleton, c.weights())
+                  for _, pred in encode_passes(self.enc, self.model.G.synthesis, target, mask)]
+        losses = dict(passes[-1])  # the logged terms are the last pass's; every pass is trained
+        if len(passes) > 1:
+            losses["total"] = sum(p["total"] for p in passes) / len(passes)
+            losses["pass1_total"] = passes[0]["total"]
         lr = self.lr_at()
         for g in self.opt.param_groups:
             g["lr"] = lr
@@ -163,15 +167,21 @@ class EncoderTrainer:
                "test_mpjpe_cm": float(err["mpjpe_cm"].mean()), "test_rot_deg": float(err["rot_deg"].mean())}
         if self.ecfg.unmasked > 0:
             out["test_mpjpe_cm_whole"] = float(self._test_errors(torch.ones_like(mask))[1]["mpjpe_cm"].mean())
+        if self.ecfg.passes > 1:
+            out["test_mpjpe_cm_pass1"] = float(self._test_errors(mask, passes=1)[1]["mpjpe_cm"].mean())
         return out
 
-    def _test_errors(self, mask: torch.Tensor) -> tuple[torch.Tensor, dict]:
+    def _test_errors(self, mask: torch.Tensor, passes: int | None = None) -> tuple[torch.Tensor, dict]:
         from .inversion import pose_errors
 
-        pred = torch.cat([self.model.G.synthesis(self.enc(self.test[i:i + 32], mask[i:i + 32]))
+        pred = torch.cat([self._reconstruct(self.test[i:i + 32], mask[i:i + 32], passes)
                           for i in range(0, len(self.test), 32)])
         norm = self.model.normalizer
         return pred, pose_errors(norm.denormalize(pred), norm.denormalize(self.test), self.model.skeleton)
+
+    def _reconstruct(self, x: torch.Tensor, mask: torch.Tensor, passes: int | None = None) -> torch.Tensor:
+        """G(E(x)) after ``passes`` (default all) encoder passes, normalised (B, E, K, T)."""
+        return encode_passes(self.enc, self.model.G.synthesis, x, mask, passes)[-1][1]
 
     # --- checkpoints ---------------------------------------------------------------------------
     def save(self) -> Path:
@@ -201,7 +211,7 @@ class EncoderTrainer:
         mask = sample_mask(self.ecfg.mask, n, self.test.shape[-1], torch.Generator().manual_seed(0)).to(self.device)
         self.enc.eval()
         raw_in = self.model.normalizer.denormalize(self.test[:n])
-        raw_out = self.model.normalizer.denormalize(self.model.G.synthesis(self.enc(self.test[:n], mask)))
+        raw_out = self.model.normalizer.denormalize(self._reconstruct(self.test[:n], mask))
         a, b = self.model.decode(raw_in), self.model.decode(raw_out)
         joints = np.stack([x for pair in zip(a.joints, b.joints) for x in pair])
         contacts = np.stack([x for pair in zip(a.contacts, b.contacts) for x in pair])
@@ -211,7 +221,7 @@ class EncoderTrainer:
                       titles=titles)
         if (self.out / "log.jsonl").exists():
             loss_curves(self.out / "log.jsonl", self.out / "losses.png", keys=("total", "rec", "contact", "root",
-                                                                               "pos", "test_mpjpe_cm"))
+                                                                               "pos", "test_mpjpe_cm", "test_mpjpe_cm_pass1"))
 
     # --- loop ----------------------------------------------------------------------------------
     def run(self) -> None:

@@ -242,6 +242,51 @@ def test_slot_heads_start_at_zero_learn_and_leave_the_linear_span(setup, tmp_pat
                                invert(model, raw, trained).numpy(), atol=2e-2)
 
 
+def test_feedback_pass_starts_as_pass_one_reads_the_known_residual_and_trains(setup, tmp_path):
+    model = setup["model"]
+    from modi.data import load_dataset
+    from modi.encoder import encode_passes
+    from modi.train_encoder import init_from
+
+    start = load_encoder(setup["enc"], model)
+    two = build_encoder(model, EncoderConfig(passes=2))
+    assert init_from(two, setup["enc"], model)["fresh"] == ["feedback_in.weight"]
+    raw = torch.as_tensor(load_dataset(setup["data"]).train[:3])
+    np.testing.assert_allclose(invert(model, raw, two).numpy(), invert(model, raw, start).numpy(), atol=1e-6)
+    x = torch.randn(4, raw.shape[1], raw.shape[2], 64)
+    mask = torch.ones(4, 64)
+    mask[:, 40:] = 0
+    two.train().requires_grad_(True)
+    (w1, p1), (w2, p2) = encode_passes(two, model.G.synthesis, x, mask)
+    assert p1.shape == x.shape and p2.shape == x.shape
+    (p2 - x).square().mean().backward()
+    assert two.feedback_in.weight.grad.abs().sum() > 0     # the zero input weights learn from pass 2
+    with torch.no_grad():
+        two.feedback_in.weight.normal_()
+        res = torch.randn_like(x)
+        other = res.clone()
+        other[..., 40:] += 5.0                              # the residual on unknown frames is not read
+        np.testing.assert_allclose(two(x, mask, res).numpy(), two(x, mask, other).numpy(), atol=1e-5)
+        assert (two(x, mask, res) - two(x, mask)).abs().max() > 1e-3
+        assert encode_passes(two, model.G.synthesis, x, passes=3, decode_last=False)[-1][1] is None
+    with pytest.raises(ValueError, match="one pass"):
+        start(x, None, x)
+    with pytest.raises(ValueError, match="passes must be >= 1"):
+        build_encoder(model, EncoderConfig(passes=0))
+    out = tmp_path / "two"
+    assert main(["train-encoder", "--gen", str(setup["gen"]), "--data", str(setup["data"]), "--out", str(out),
+                 "--init", str(setup["enc"]), "--passes", "2", "--iters", "2", "--minutes", "0",
+                 "--batch", "4", "--device", "cpu", "--quiet"]) == 0
+    trained = load_encoder(out / "encoder.safetensors", model)
+    assert trained.cfg.passes == 2 and trained.feedback_in.weight.abs().sum() > 0
+    rows = [json.loads(r) for r in (out / "log.jsonl").read_text().splitlines()]
+    assert "pass1_total" in rows[0] and "test_mpjpe_cm_pass1" in rows[-1]
+    half = tmp_path / "two_half.safetensors"
+    assert main(["export", "--ckpt", str(out / "encoder.safetensors"), "--out", str(half)]) == 0
+    np.testing.assert_allclose(invert(model, raw, load_encoder(half, model)).numpy(),
+                               invert(model, raw, trained).numpy(), atol=2e-2)
+
+
 def _cli(setup, *argv):
     return main([*map(str, argv), "--gen", str(setup["gen"]), "--encoder", str(setup["enc"])])
 
