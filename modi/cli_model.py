@@ -21,10 +21,15 @@ def cmd_train(args) -> int:
     tcfg = TrainConfig(batch=args.batch, iters=args.iters, device=args.device, seed=args.seed,
                        minutes=args.minutes, **given)
     given.update({k: getattr(args, k) for k in MODEL_OVERRIDABLE if getattr(args, k) is not None})
+    continued = args.resume or args.init_gen
     trainer = Trainer(args.data, args.out, mcfg, tcfg, resume=args.resume, progress=not args.quiet,
-                      overrides=given if args.resume else None)
-    if trainer.dist.main and args.resume and given:
-        print("resumed with changed settings: " + ", ".join(f"{k}={v}" for k, v in given.items()))
+                      overrides=given if continued else None, init_gen=args.init_gen, d_warmup=args.d_warmup)
+    if trainer.dist.main and continued and given:
+        print(f"{'resumed' if args.resume else 'started'} with changed settings: "
+              + ", ".join(f"{k}={v}" for k, v in given.items()))
+    if trainer.dist.main and args.init_gen:
+        print(f"generator from {args.init_gen} (iteration {trainer.iteration}); a fresh discriminator trains alone "
+              f"until iteration {trainer.tcfg.g_start}")
     if trainer.dist.main:
         print(f"training on {trainer.device} x{trainer.dist.world}: {len(trainer.data)} windows, "
               f"G {sum(p.numel() for p in trainer.G.parameters()) / 1e6:.2f} M params, "
@@ -77,7 +82,13 @@ def register(sub) -> None:
     p.add_argument("--data", required=True, help="dataset file from `modi data prepare`")
     p.add_argument("--out", required=True, help="run folder (checkpoint, log.jsonl, losses.png, samples/)")
     p.add_argument("--resume", action="store_true", help="continue exactly from RUN_DIR/checkpoint.safetensors")
-    p.add_argument("--iters", type=int, default=80_000)
+    p.add_argument("--init-gen", default=None, metavar="CKPT",
+                   help="start a new run from CKPT's generator (an export such as assets/default.safetensors, or a "
+                        "run's checkpoint) with its saved settings and iteration count and a fresh discriminator; "
+                        "schedule flags you type change those settings, as on --resume")
+    p.add_argument("--d-warmup", type=int, default=500,
+                   help="with --init-gen: iterations in which the fresh discriminator trains alone (default 500)")
+    p.add_argument("--iters", type=int, default=80_000, help="total iteration limit (counted from 0 across resumes)")
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--minutes", type=float, default=None, help="stop (with a checkpoint) after this wall time")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, cuda:1 ...")

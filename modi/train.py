@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
 import signal
 import time
 from dataclasses import asdict, dataclass, replace
@@ -22,6 +21,7 @@ from tqdm import tqdm
 from .checkpoint import load_checkpoint, optimizer_from_flat, optimizer_to_flat, prefixed, save_checkpoint, unprefixed
 from .data import Dataset, load_dataset
 from .discriminator import Discriminator
+from .distributed import Distributed
 from .errors import CheckpointError
 from .generator import Generator, ModelConfig
 from .losses import (d_logistic, foot_losses, foot_skate_per_sample, g_nonsaturating, path_length_penalty,
@@ -48,6 +48,7 @@ class TrainConfig:
                                    # raw channel (real ones are exactly 0/1, a tell G cannot match)
     foot_start: int = 0            # foot losses off before this iteration ...
     foot_ramp: int = 0             # ... then ramped linearly to full weight over this many
+    g_start: int = 0               # D trains alone before this iteration (a fresh D's warm-up, --init-gen)
     ema_decay: float = 0.5 ** (32 / 10_000)
     ckpt_every: int = 2000
     sample_every: int = 2000
@@ -75,96 +76,62 @@ def apply_overrides(cfg: TrainConfig, overrides: dict) -> TrainConfig:
     return replace(cfg, **overrides)
 
 
+def continued_settings(model_cfg: ModelConfig, saved: TrainConfig, given: TrainConfig | None,
+                       overrides: dict | None) -> tuple[ModelConfig, TrainConfig]:
+    """The settings of a run that goes on from saved ones (a resume, or --init-gen): the saved
+    config with ``given``'s iteration / time budget and the ``overrides`` applied."""
+    if given is not None:
+        saved = replace(saved, iters=given.iters, minutes=given.minutes)
+    overrides = dict(overrides or {})
+    model_changes = {k: overrides.pop(k) for k in MODEL_OVERRIDABLE if k in overrides}
+    # none of the model settings that may change has weights: the saved ones fit
+    return replace(model_cfg, **model_changes), apply_overrides(saved, overrides)
+
+
 def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
 
 
-class Distributed:
-    """torchrun environment (WORLD_SIZE/RANK/LOCAL_RANK) or a single process."""
-
-    def __init__(self, device: torch.device):
-        self.world = int(os.environ.get("WORLD_SIZE", "1"))
-        self.rank = int(os.environ.get("RANK", "0"))
-        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-        if self.world > 1 and not torch.distributed.is_initialized():
-            backend = "nccl" if device.type == "cuda" else "gloo"
-            torch.distributed.init_process_group(backend)
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-    def average_grads(self, module: torch.nn.Module) -> None:
-        if self.world == 1:
-            return
-        grads = [p.grad for p in module.parameters() if p.grad is not None]
-        if not grads:
-            return
-        flat = torch.cat([g.reshape(-1) for g in grads])
-        torch.distributed.all_reduce(flat)
-        flat /= self.world
-        offset = 0
-        for g in grads:
-            g.copy_(flat[offset:offset + g.numel()].view_as(g))
-            offset += g.numel()
-
-    def broadcast(self, module: torch.nn.Module) -> None:
-        if self.world > 1:
-            for t in list(module.parameters()) + list(module.buffers()):
-                torch.distributed.broadcast(t.data, 0)
-
-    def check_in_sync(self, module: torch.nn.Module) -> None:
-        """Raise if replicas drifted apart (they must stay identical under gradient averaging)."""
-        if self.world == 1:
-            return
-        total = torch.stack([p.detach().double().sum() for p in module.parameters()]).sum().reshape(1)
-        lo, hi = total.clone(), total.clone()
-        torch.distributed.all_reduce(lo, op=torch.distributed.ReduceOp.MIN)
-        torch.distributed.all_reduce(hi, op=torch.distributed.ReduceOp.MAX)
-        if float(hi - lo) > 1e-6 * max(1.0, abs(float(hi))):
-            raise RuntimeError(f"data-parallel replicas diverged (parameter sums {float(lo)} vs {float(hi)})")
-
-    def mean(self, value: float) -> float:
-        if self.world == 1:
-            return value
-        t = torch.tensor([value], dtype=torch.float64)
-        torch.distributed.all_reduce(t)
-        return float(t) / self.world
-
-
 class Trainer:
     def __init__(self, data_path, out_dir: str, model_cfg: ModelConfig | None = None,
                  train_cfg: TrainConfig | None = None, resume: bool = False, progress: bool = True,
-                 overrides: dict | None = None):
+                 overrides: dict | None = None, init_gen: str | None = None, d_warmup: int = 500):
+        """``init_gen``: start a new run from that file's generator (see ``train_init``), with its
+        saved settings (``overrides`` change them, as on a resume) and a fresh D trained alone for
+        ``d_warmup`` iterations first."""
         self.out = Path(out_dir)
         self.progress = progress
         ckpt = self.out / "checkpoint.safetensors"
-        resume_state = None
+        resume_state = start = None
+        if resume and init_gen:
+            raise CheckpointError("--init-gen starts a new run from a generator; it cannot be combined with --resume")
+        ds = data_path if isinstance(data_path, Dataset) else load_dataset(data_path)
         if resume:
             if not ckpt.exists():
                 raise CheckpointError(f"{ckpt}: nothing to resume (no checkpoint in {out_dir})")
             resume_state = load_checkpoint(ckpt)
             meta = resume_state[1]
-            model_cfg = ModelConfig.from_dict(meta["config"])
-            saved = TrainConfig.from_dict(meta["train"])
-            if train_cfg is not None:  # allow extending the run / changing the time budget
-                saved.iters, saved.minutes = train_cfg.iters, train_cfg.minutes
-            overrides = dict(overrides or {})
-            model_changes = {k: overrides.pop(k) for k in MODEL_OVERRIDABLE if k in overrides}
-            model_cfg = replace(model_cfg, **model_changes)  # none of them has weights: the saved ones fit
-            train_cfg = apply_overrides(saved, overrides)
+            model_cfg, train_cfg = continued_settings(ModelConfig.from_dict(meta["config"]),
+                                                      TrainConfig.from_dict(meta["train"]), train_cfg, overrides)
+        elif init_gen:
+            from .train_init import read_generator_start
+
+            start = read_generator_start(init_gen, ds.skeleton)
+            saved = TrainConfig.from_dict(start.train) if start.train else (train_cfg or TrainConfig())
+            model_cfg, train_cfg = continued_settings(start.model_cfg, saved, train_cfg, overrides)
+            train_cfg = replace(train_cfg, g_start=start.iteration + d_warmup)
         self.mcfg = model_cfg or ModelConfig()
         self.tcfg = train_cfg or TrainConfig()
         self.device = resolve_device(self.tcfg.device)
         self.dist = Distributed(self.device)
-        ds = data_path if isinstance(data_path, Dataset) else load_dataset(data_path)
         if resume_state is not None and ds.skeleton.signature() != json.dumps(
                 [resume_state[1]["skeleton"]["names"], resume_state[1]["skeleton"]["parents"]]):
             raise CheckpointError(f"{ckpt}: checkpoint was trained on another skeleton than {data_path}")
-        self.skeleton, self.normalizer = ds.skeleton, ds.normalizer
-        self.data = torch.as_tensor(ds.normalizer.normalize(ds.train)).float().to(self.device)
+        self.skeleton = ds.skeleton
+        self.normalizer = start.normalizer if start else ds.normalizer  # the generator's output space
+        self.data = torch.as_tensor(self.normalizer.normalize(ds.train)).float().to(self.device)
         self.data_path = "<in-memory>" if isinstance(data_path, Dataset) else str(data_path)
         top = topology_for(self.mcfg, self.skeleton)
         torch.manual_seed(self.tcfg.seed)
@@ -185,6 +152,14 @@ class Trainer:
         if resume_state is not None:
             self._restore(*resume_state)
             self._set_learning_rates(g_ratio, d_ratio)  # the saved Adam state carries the old ones
+        elif start is not None:
+            from .train_init import measured_path_length
+
+            self.G.load_state_dict(start.g_state)
+            self.G_ema.load_state_dict(start.g_state)
+            self.iteration, self.elapsed = start.iteration, start.elapsed
+            torch.manual_seed(self.tcfg.seed + 1000 * self.dist.rank)
+            self.mean_path = measured_path_length(self.G)
         else:
             torch.manual_seed(self.tcfg.seed + 1000 * self.dist.rank)
         self.dist.broadcast(self.G)
@@ -228,6 +203,9 @@ class Trainer:
             logs["r1"] = float(r1.detach())
         self.dist.average_grads(self.D)
         self.opt_d.step()
+        if it < c.g_start:  # a fresh D's warm-up against a trained G (--init-gen): G waits
+            self.iteration += 1
+            return logs
         # Generator.
         self.G.requires_grad_(True)
         self.D.requires_grad_(False)

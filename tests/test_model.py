@@ -248,6 +248,50 @@ def test_resume_with_lower_learning_rates_reaches_the_optimisers(tiny_dataset, t
     assert again.tcfg.g_lr == 0.001 and again.opt_d.param_groups[0]["lr"] == pytest.approx(0.0005 * d_ratio)
 
 
+def test_training_can_start_from_an_exported_generator(tiny_dataset, tmp_path):
+    """--init-gen: a new run takes an export's generator, settings and iteration count; the fresh
+    D trains alone for the warm-up (G and G_ema untouched), then G trains; it resumes like any run,
+    and an encoder file or a combined --resume is refused."""
+    from modi.checkpoint import export_generator
+    from modi.cli import main
+
+    tr = small_trainer(tiny_dataset, tmp_path / "run", iters=3, foot_weight=0.5)
+    tr.run()
+    export_generator(tr.save(), tmp_path / "small.safetensors")
+    exported = Model.load(tmp_path / "small.safetensors").G.state_dict()
+    go = Trainer(str(tiny_dataset), str(tmp_path / "more"), None, TrainConfig(iters=7), progress=False,
+                 overrides={"g_lr": 0.001}, init_gen=str(tmp_path / "small.safetensors"), d_warmup=2)
+    assert go.iteration == 3 and go.tcfg.g_start == 5 and go.tcfg.batch == 4
+    assert go.tcfg.foot_weight == 0.5 and go.tcfg.g_lr == 0.001 and go.mcfg.width == SMALL["width"]
+    assert float(go.mean_path) > 0
+    for net in (go.G, go.G_ema):
+        for k, v in net.state_dict().items():
+            assert torch.equal(v, exported[k]), k
+    d_before = [p.detach().clone() for p in go.D.parameters()]
+    logs = [go.step(), go.step()]
+    assert all("d" in r and "g" not in r for r in logs)
+    assert all(torch.equal(v, exported[k]) for k, v in go.G.state_dict().items())
+    assert any(not torch.equal(a, b) for a, b in zip(d_before, go.D.parameters()))
+    assert "g" in go.step() and any(not torch.equal(v, exported[k]) for k, v in go.G.state_dict().items())
+    go.save()
+    again = Trainer(str(tiny_dataset), str(tmp_path / "more"), None, None, resume=True, progress=False)
+    assert again.iteration == 6 and again.tcfg.g_start == 5 and again.tcfg.foot_weight == 0.5
+    with pytest.raises(CheckpointError, match="cannot be combined"):
+        Trainer(str(tiny_dataset), str(tmp_path / "more"), None, None, resume=True, progress=False,
+                init_gen=str(tmp_path / "small.safetensors"))
+    from modi.encoder import build_encoder, save_encoder
+
+    small = Model.load(tmp_path / "small.safetensors")
+    save_encoder(tmp_path / "enc.safetensors", build_encoder(small), small)
+    with pytest.raises(CheckpointError, match="an encoder checkpoint"):
+        Trainer(str(tiny_dataset), str(tmp_path / "x"), None, None, progress=False,
+                init_gen=str(tmp_path / "enc.safetensors"))
+    assert main(["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "cli"), "--init-gen",
+                 str(tmp_path / "small.safetensors"), "--d-warmup", "1", "--iters", "5", "--device", "cpu",
+                 "--quiet"]) == 0
+    assert Model.load(tmp_path / "cli" / "checkpoint.safetensors").meta["iteration"] == 5
+
+
 def test_output_blur_low_passes_the_motion_without_new_weights(tiny_dataset, tmp_path):
     """output_blur is a fixed Gaussian in time on G's output: the same weights give a motion with
     far less power at high frequencies, constants and the state-dict keys stay; a resume can switch it on and
