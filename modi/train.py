@@ -28,6 +28,7 @@ from .losses import (d_logistic, foot_losses, foot_skate_per_sample, g_nonsatura
                      r1_penalty, soft_contacts)
 from .model import Model, topology_for
 from .motion import clip_to_bvh
+from .normalization import Normalizer
 
 
 @dataclass
@@ -130,7 +131,13 @@ class Trainer:
                 [resume_state[1]["skeleton"]["names"], resume_state[1]["skeleton"]["parents"]]):
             raise CheckpointError(f"{ckpt}: checkpoint was trained on another skeleton than {data_path}")
         self.skeleton = ds.skeleton
-        self.normalizer = start.normalizer if start else ds.normalizer  # the generator's output space
+        # the generator's output space: the statistics it was trained with, where it comes from a file
+        if start is not None:
+            self.normalizer = start.normalizer
+        elif resume_state is not None:
+            self.normalizer = Normalizer.from_dict(resume_state[1]["normalizer"])
+        else:
+            self.normalizer = ds.normalizer
         self.data = torch.as_tensor(self.normalizer.normalize(ds.train)).float().to(self.device)
         self.data_path = "<in-memory>" if isinstance(data_path, Dataset) else str(data_path)
         top = topology_for(self.mcfg, self.skeleton)
