@@ -52,6 +52,16 @@ class MotionBatch:
         return int(self.raw.shape[0])
 
 
+def generator_settings(meta: dict, path) -> tuple[ModelConfig, Skeleton, Normalizer]:
+    """A generator checkpoint's (config, skeleton, normalisation statistics) from its metadata
+    (CheckpointError naming ``path`` for a missing one)."""
+    try:
+        return (ModelConfig.from_dict(meta["config"]), Skeleton.from_dict(meta["skeleton"]),
+                Normalizer.from_dict(meta["normalizer"]))
+    except KeyError as exc:
+        raise CheckpointError(f"{path}: checkpoint lacks {exc}") from exc
+
+
 class Model:
     """A trained generator (EMA weights) with its skeleton, statistics and w̄."""
 
@@ -69,12 +79,7 @@ class Model:
     @classmethod
     def load(cls, path, device: str = "cpu") -> "Model":
         tensors, meta = load_checkpoint(path, device)
-        try:
-            cfg = ModelConfig.from_dict(meta["config"])
-            skeleton = Skeleton.from_dict(meta["skeleton"])
-            normalizer = Normalizer.from_dict(meta["normalizer"])
-        except KeyError as exc:
-            raise CheckpointError(f"{path}: checkpoint lacks {exc}") from exc
+        cfg, skeleton, normalizer = generator_settings(meta, path)
         G = build_generator(cfg, skeleton).to(device)
         state = unprefixed(tensors, "g_ema")
         if not state:

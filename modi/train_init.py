@@ -16,6 +16,7 @@ from .checkpoint import load_checkpoint, unprefixed
 from .errors import CheckpointError
 from .generator import ModelConfig
 from .losses import path_length_penalty
+from .model import generator_settings
 from .normalization import Normalizer
 from .skeleton import Skeleton
 
@@ -41,12 +42,7 @@ def read_generator_start(path, skeleton: Skeleton) -> GeneratorStart:
     state = unprefixed(tensors, "g_ema")
     if not state:
         raise CheckpointError(f"{path}: holds no generator weights (g_ema)")
-    try:
-        cfg = ModelConfig.from_dict(meta["config"])
-        theirs = Skeleton.from_dict(meta["skeleton"])
-        normalizer = Normalizer.from_dict(meta["normalizer"])
-    except KeyError as exc:
-        raise CheckpointError(f"{path}: checkpoint lacks {exc}") from exc
+    cfg, theirs, normalizer = generator_settings(meta, path)
     if theirs.signature() != skeleton.signature():
         raise CheckpointError(f"{path}: this generator was trained on another skeleton than the dataset's "
                               f"({theirs.num_joints} joints against {skeleton.num_joints}); use its own dataset")
