@@ -26,9 +26,8 @@ from .errors import CheckpointError
 from .generator import Generator, ModelConfig
 from .losses import (d_logistic, foot_losses, foot_skate_per_sample, g_nonsaturating, path_length_penalty,
                      r1_penalty, soft_contacts)
-from .model import Model, topology_for
+from .model import Model, generator_settings, topology_for
 from .motion import clip_to_bvh
-from .normalization import Normalizer
 
 
 @dataclass
@@ -106,6 +105,7 @@ class Trainer:
         self.progress = progress
         ckpt = self.out / "checkpoint.safetensors"
         resume_state = start = None
+        saved_norm = None  # the statistics a generator from a file was trained with: its output space
         if resume and init_gen:
             raise CheckpointError("--init-gen starts a new run from a generator; it cannot be combined with --resume")
         ds = data_path if isinstance(data_path, Dataset) else load_dataset(data_path)
@@ -114,12 +114,16 @@ class Trainer:
                 raise CheckpointError(f"{ckpt}: nothing to resume (no checkpoint in {out_dir})")
             resume_state = load_checkpoint(ckpt)
             meta = resume_state[1]
-            model_cfg, train_cfg = continued_settings(ModelConfig.from_dict(meta["config"]),
-                                                      TrainConfig.from_dict(meta["train"]), train_cfg, overrides)
+            saved_cfg, theirs, saved_norm = generator_settings(meta, ckpt)
+            if theirs.signature() != ds.skeleton.signature():
+                raise CheckpointError(f"{ckpt}: checkpoint was trained on another skeleton than {data_path}")
+            model_cfg, train_cfg = continued_settings(saved_cfg, TrainConfig.from_dict(meta["train"]), train_cfg,
+                                                      overrides)
         elif init_gen:
             from .train_init import read_generator_start
 
             start = read_generator_start(init_gen, ds.skeleton)
+            saved_norm = start.normalizer
             saved = TrainConfig.from_dict(start.train) if start.train else (train_cfg or TrainConfig())
             model_cfg, train_cfg = continued_settings(start.model_cfg, saved, train_cfg, overrides)
             train_cfg = replace(train_cfg, g_start=start.iteration + d_warmup)
@@ -127,17 +131,8 @@ class Trainer:
         self.tcfg = train_cfg or TrainConfig()
         self.device = resolve_device(self.tcfg.device)
         self.dist = Distributed(self.device)
-        if resume_state is not None and ds.skeleton.signature() != json.dumps(
-                [resume_state[1]["skeleton"]["names"], resume_state[1]["skeleton"]["parents"]]):
-            raise CheckpointError(f"{ckpt}: checkpoint was trained on another skeleton than {data_path}")
         self.skeleton = ds.skeleton
-        # the generator's output space: the statistics it was trained with, where it comes from a file
-        if start is not None:
-            self.normalizer = start.normalizer
-        elif resume_state is not None:
-            self.normalizer = Normalizer.from_dict(resume_state[1]["normalizer"])
-        else:
-            self.normalizer = ds.normalizer
+        self.normalizer = ds.normalizer if saved_norm is None else saved_norm
         self.data = torch.as_tensor(self.normalizer.normalize(ds.train)).float().to(self.device)
         self.data_path = "<in-memory>" if isinstance(data_path, Dataset) else str(data_path)
         top = topology_for(self.mcfg, self.skeleton)

@@ -23,7 +23,6 @@ from .skeleton import Skeleton
 
 @dataclass
 class GeneratorStart:
-    path: str
     model_cfg: ModelConfig
     train: dict | None          # the run's saved TrainConfig fields, where the file carries them
     normalizer: Normalizer
@@ -46,7 +45,7 @@ def read_generator_start(path, skeleton: Skeleton) -> GeneratorStart:
     if theirs.signature() != skeleton.signature():
         raise CheckpointError(f"{path}: this generator was trained on another skeleton than the dataset's "
                               f"({theirs.num_joints} joints against {skeleton.num_joints}); use its own dataset")
-    return GeneratorStart(str(path), cfg, meta.get("train"), normalizer,
+    return GeneratorStart(cfg, meta.get("train"), normalizer,
                           {k: v.float() for k, v in state.items()}, int(meta.get("iteration", 0)),
                           float(meta.get("elapsed_s", 0.0)))
 
