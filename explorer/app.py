@@ -17,9 +17,9 @@ import sys
 import time
 from pathlib import Path
 
-from modi.errors import ModiError
+from modi import ModiError, resolve_checkpoint
 
-from .options import check_outputs, limit_threads, parse_size, resolve_checkpoint
+from .options import check_outputs, limit_threads, parse_size
 
 
 class App:
@@ -190,8 +190,20 @@ class App:
 
     def _panels(self, lay: dict) -> None:
         imgui = self.imgui
-        from .widgets import (browser, crowd, edit, files, help, imported, interpolation, map_panel, playback, status,
-                              style, truncation)
+        from .widgets import (
+            browser,
+            crowd,
+            edit,
+            files,
+            help,
+            imported,
+            interpolation,
+            map_panel,
+            playback,
+            status,
+            style,
+            truncation,
+        )
 
         fixed = imgui.WindowFlags_.no_move | imgui.WindowFlags_.no_resize | imgui.WindowFlags_.no_collapse
         h = lay["h"]
@@ -343,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         size = parse_size(args.size)
-        ckpt = resolve_checkpoint(args.ckpt)
+        ckpt = str(resolve_checkpoint(args.ckpt))
         if args.headless:  # cheap checks first: errors must not wait for torch to import
             from .state import load_state
 

@@ -7,7 +7,7 @@ import argparse
 import sys
 import time
 
-from modi.errors import ModiError
+from modi import ModiError
 
 
 class _Ctx:
@@ -27,8 +27,7 @@ class _Ctx:
 
 
 def main(argv=None) -> int:
-    from modi.assets import resolve_checkpoint
-    from modi.model import Model
+    from modi import Model, resolve_checkpoint
 
     from .jobs import Session
 

@@ -13,13 +13,40 @@ from pathlib import Path
 
 import numpy as np
 
-from modi.errors import ModiError
+from modi import ModiError
 
 from . import mapgeo
 from .intents import CameraIntents, EditIntents, FileIntents, ImportIntents
 from .latents import MotionResult, motion_spec
 from .scene_build import FPS, Skeleton
 from .state import ExplorerState, Latent, StateError, encode_w, validate
+
+
+def describe_latent(lat: Latent | None, imported=None) -> str:
+    """e.g. 'map sample 123 (cluster 4)', 'seed 5', 'the reconstruction of walk.bvh [0-63] (encoder)'."""
+    if lat is None:
+        return "nothing"
+    if imported is not None and lat.w is not None and lat.w == imported.w:
+        return f"the reconstruction of {imported.label}"
+    if lat.map_index is not None:
+        return f"map sample {lat.map_index}" + (f" (cluster {lat.cluster})" if lat.cluster is not None else "")
+    return lat.label or (f"seed {lat.seed}" if lat.seed is not None else "a W")
+
+
+def describe_shown(state: ExplorerState) -> str:
+    """What the state's motion is, in words (what the status line says once it is shown); sliders
+    that only move it (ψ, t, edit steps) leave the words alone."""
+    it, im = state.interp, state.imported
+    a, b = describe_latent(it.a, im), describe_latent(it.b, im)
+    what = {"interp": f"the {it.method} interpolation from A ({a}) to B ({b})",
+            "mix": f"a style mix: slots 0..{it.crossover - 1} from A ({a}), the rest from B ({b})",
+            "psi_strip": f"a ψ strip of {describe_latent(state.latent, im)}"}.get(state.view)
+    what = what or describe_latent(state.latent, im)
+    if state.crowd.n > 1 and state.view != "psi_strip":
+        what += f" in a crowd of {state.crowd.n}"
+    if any(state.edit.steps.values()):
+        what += ", edited"
+    return what
 
 
 class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
@@ -30,7 +57,7 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         self.model_info = None
         self.skeleton: Skeleton | None = None
         self.motion: MotionResult | None = None
-        self.map = None  # modi.latent_map.MapData
+        self.map = None  # modi.latent.map.MapData
         self.map_stage = ""  # '', 'pca', 'clusters', 'final'
         self.map_from_cache = False
         self.errors: list[str] = []  # not yet shown in the error popup
@@ -38,6 +65,8 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         self.aspect = 16 / 9
         self._spec = None
         self._motion_version = self._shown_version = 0
+        self._requested_what: dict[int, str] = {}  # motion version -> describe_shown() when requested
+        self.shown_what = ""  # what the shown motion is (the last "showing ..." note)
         self._map_version = 0
         self._map_params = None
         self._click_t: float | None = None
@@ -58,6 +87,7 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
 
     @property
     def status(self) -> str:
+        """The newest message; a newly shown motion adds "showing ..." (``describe_shown``)."""
         return self.messages[-1] if self.messages else ""
 
     # ------------------------------------------------------------------ lifecycle
@@ -94,6 +124,7 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
             if old and old != info.hash:
                 self.note(f"note: the state was saved with checkpoint {old}, now showing {info.hash}")
             self.motion, self.map, self.map_stage, self._spec = None, None, "", None
+            self.shown_what = ""  # the new checkpoint's first motion says what it shows
             self._geo.clear()
             self.note(f"loaded {Path(info.path).name} ({info.hash}, iteration {info.iteration})")
             self._set_directions(info.directions, info.directions_note)
@@ -112,6 +143,7 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
                 self.motion, self._shown_version = r.value, r.version
                 for n in r.value.notes:
                     self.note(n)
+                self._note_shown(r.version)
                 if self._click_t is not None:
                     self.last_click_latency = time.perf_counter() - self._click_t
                     self._click_t = None
@@ -140,6 +172,15 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         if force or spec != self._spec:
             self._spec = spec
             self._motion_version = self.worker.submit("motion", spec)
+            self._requested_what[self._motion_version] = describe_shown(self.state)
+
+    def _note_shown(self, version: int) -> None:
+        """Say what the motion that just arrived shows, when that differs from what was shown."""
+        what = self._requested_what.get(version, "")
+        self._requested_what = {v: w for v, w in self._requested_what.items() if v > version}
+        if what and what != self.shown_what:
+            self.shown_what = what
+            self.note(f"showing {what}")
 
     def request_map(self, force: bool = False) -> None:
         m = self.state.map
@@ -347,7 +388,10 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         for key, value in kw.items():
             if not hasattr(self.state.style, key):
                 raise ModiError(f"style has no setting {key!r}")
-            setattr(self.state.style, key, value)
+            if key == "follow":
+                self.set_follow(value)
+            else:
+                setattr(self.state.style, key, value)
 
     def set_map_params(self, **kw) -> None:
         """n, method, k of the map (validated; a change requests a new map)."""

@@ -1,15 +1,16 @@
 """Semantic edits along attribute directions (the Edit panel), worker side.
 
-Directions are InterFaceGAN-style unit normals n̂ in W fitted by ``modi.evaluation.latent_eval``
-and cached beside the checkpoint as ``<ckpt stem>.directions.safetensors`` (the shipped default:
+Directions are InterFaceGAN-style unit normals n̂ in W fitted by ``modi.latent.analysis`` (SVM
+normals, their orthogonalised '.ortho' and mean-gradient '.grad' variants; '.path' ones are in W+,
+one vector per synthesis slot: ``direction_kind``) and cached beside the checkpoint as ``<ckpt stem>.directions.safetensors`` (the shipped default:
 ``assets/default.directions.safetensors``).  An edit moves W+ slots ``[lo, hi]`` of every shown
 character by ``Σ step_k n̂_k`` *after* truncation, so a step is in the same W units as the
 direction's fitted edit radius whatever ψ is, and step 0 leaves W+ bit-identical.
 
 The response curve of a direction is the attribute score of the shown main motion edited by
 ``α n̂`` for ``α`` in ``linspace(−r, r, 9)`` (the direction's own step replaced, the other edits
-kept).  Computing directions for a checkpoint that has none samples N latents, scores them in
-chunks (progress) into the score cache ``fit_directions`` reads, then fits the SVMs through it.
+kept).  Computing directions for a checkpoint that has none runs ``modi.fit_directions`` on N
+latents, with progress and cancellation while it scores them.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from modi.errors import ModiError
+from modi import ModiError
 
 DEFAULT_RADIUS = 3.0
 CURVE_STEPS = 9
@@ -40,13 +41,14 @@ class DirectionSet:
     cosine: np.ndarray  # (K, K) in the order of names
     normals: dict = field(repr=False, default_factory=dict)  # name -> (D,) float32
     suggested_slots: dict = field(default_factory=dict)  # name -> inclusive [lo, hi] from `modi directions --check`
+    kinds: dict = field(default_factory=dict)  # name -> 'svm' | 'gradient' | 'path' | 'ortho' (direction_kind)
     note: str = ""  # e.g. fitted for another checkpoint hash
     seconds: float = 0.0
 
 
 def directions_file(ckpt: str) -> Path:
     """<ckpt stem>.directions.safetensors beside the checkpoint (the latent_eval cache)."""
-    from modi.evaluation.latent_eval import directions_path
+    from modi import directions_path
 
     return directions_path(ckpt)
 
@@ -70,12 +72,26 @@ def _suggested(d) -> list | None:
     return [lo, hi - 1] if 0 <= lo < hi else None
 
 
+def direction_kind(name: str, d) -> str:
+    """How a ``modi.Direction`` was made, from its metadata's ``method`` (written by
+    ``modi.latent.analysis``), else its name's suffix and shape: 'ortho' (an SVM normal
+    orthogonalised against the others), 'path' (W+, one vector per synthesis slot), 'gradient'
+    (the mean gradient in W) or 'svm' (the linear-SVM boundary normal in W)."""
+    method = str(d.metadata.get("method", ""))
+    if name.endswith(".ortho") or d.metadata.get("orthogonal_to"):
+        return "ortho"
+    if method == "path" or name.endswith(".path") or np.ndim(d.normal) == 2:
+        return "path"
+    if method == "gradient" or name.endswith(".grad"):
+        return "gradient"
+    return "svm"
+
+
 def load_direction_set(path, model_hash: str = "", latent_dim: int | None = None,
                        n_latent: int | None = None) -> DirectionSet:
     """Read a directions file (ModiError naming it when unreadable or for another latent size).
     Normals are (D,) directions in W or (L, D) directions in W+ (one vector per slot)."""
-    from modi.attributes import ALIASES
-    from modi.directions import cosine_matrix, load_directions
+    from modi import ATTRIBUTE_ALIASES, cosine_matrix, load_directions
 
     dirs = load_directions(path)
     if not dirs:
@@ -96,7 +112,7 @@ def load_direction_set(path, model_hash: str = "", latent_dim: int | None = None
     attrs = {}
     for n in names:
         base = dirs[n].attr or n.removesuffix(".ortho")
-        attrs[n] = ALIASES.get(base, base)
+        attrs[n] = ATTRIBUTE_ALIASES.get(base, base)
     return DirectionSet(
         path=str(path), names=names, attrs=attrs, radius={n: _radius(dirs[n]) for n in names},
         val_accuracy={n: float(dirs[n].val_accuracy) for n in names},
@@ -104,7 +120,8 @@ def load_direction_set(path, model_hash: str = "", latent_dim: int | None = None
         n_train={n: int(dirs[n].n_train) for n in names},
         cosine=cosine_matrix([dirs[n] for n in names]),
         normals={n: np.asarray(dirs[n].normal, np.float32) for n in names}, note=note,
-        suggested_slots={n: sl for n in names if (sl := _suggested(dirs[n])) is not None})
+        suggested_slots={n: sl for n in names if (sl := _suggested(dirs[n])) is not None},
+        kinds={n: direction_kind(n, dirs[n]) for n in names})
 
 
 def find_directions(model) -> tuple[DirectionSet | None, str]:
@@ -165,7 +182,7 @@ def slot_part(vector: np.ndarray, lo: int, hi: int) -> np.ndarray:
 # ------------------------------------------------------------------------------- scores
 def roles_for(names):
     """JointRoles of the model's skeleton, or None when the attribute scores cannot name it."""
-    from modi.attributes import JointRoles
+    from modi import JointRoles
 
     try:
         return JointRoles.from_names(list(names))
@@ -174,13 +191,13 @@ def roles_for(names):
 
 
 def live_scores(attrs, joints: np.ndarray, contacts: np.ndarray, roles) -> dict:
-    """{attr: float} for one motion (T, J, 3) metres (modi.attributes.score on the shown joints)."""
-    from modi.attributes import score
+    """{attr: float} for one motion (T, J, 3) metres (modi.latent.attributes.score on the shown joints)."""
+    from modi import score_attributes
 
     out = {}
     for a in sorted(set(attrs)):
         try:
-            out[a] = float(score(a, joints[None], roles, contacts=contacts[None])[0])
+            out[a] = float(score_attributes(a, joints[None], roles, contacts=contacts[None])[0])
         except ModiError:
             continue
     return out
@@ -203,56 +220,39 @@ def response_curve(model, dset: DirectionSet, name: str, base_w_plus: np.ndarray
         progress(0.1, f"response curve of {name}: synthesising {len(alphas)} motions")
     batch = model.synthesize(torch.as_tensor(w))
     if clean_feet:
-        from .latents import clean_feet_available
-        if clean_feet_available():
-            from modi.footik import clean_batch
-            batch = clean_batch(model, batch)
-    from modi.attributes import score
+        from modi import clean_batch
 
-    s = score(dset.attrs[name], batch.joints, roles, contacts=batch.contacts)
+        batch = clean_batch(model, batch)
+    from modi import score_attributes
+
+    s = score_attributes(dset.attrs[name], batch.joints, roles, contacts=batch.contacts)
     return {"name": name, "attr": dset.attrs[name], "alphas": alphas, "scores": np.asarray(s, np.float64),
             "slots": [lo, hi]}
 
 
 # ------------------------------------------------------------------------------- computing
-def compute_directions(model, n: int = 2000, chunk: int = 128, progress=None, cancelled=None) -> DirectionSet | None:
-    """Sample n latents, score every attribute in chunks (progress), fit one direction per
-    attribute with ``modi.evaluation.latent_eval.fit_directions`` (which writes the directions
-    and the score cache beside the checkpoint) and return the loaded set (None if cancelled).
-
-    The chunked scores are written to latent_eval's score cache with the parameters it checks,
-    so fit_directions only fits the SVMs; if that format ever changes it re-scores by itself
-    (slower, no progress), the result is the same."""
+def compute_directions(model, n: int = 2000, progress=None, cancelled=None) -> DirectionSet | None:
+    """Fit one direction per attribute on n latents with :func:`modi.fit_directions` (which
+    writes the directions and the score cache beside the checkpoint) and return the loaded set
+    (None if cancelled). ``progress(fraction, message)`` follows the scoring."""
     import torch
 
-    from modi.attributes import ATTRIBUTES
-    from modi.evaluation import latent_eval as le
+    from modi import ATTRIBUTES, Cancelled, fit_directions
 
     if not model.path:
         raise ModiError("the model has no checkpoint file to store directions beside")
     t0 = time.perf_counter()
-    seed = 0
-    params = {"ckpt_hash": model.hash, "n": int(n), "seed": seed, "space": "W", "truncation": 1.0}
-    w = model.sample_w(seed * 10_000_000 + np.arange(n), 1.0)
-    attrs = list(ATTRIBUTES)
-    parts: dict = {a: [] for a in attrs}
-    for i in range(0, n, chunk):
+
+    def scoring(fraction, message):
         if progress is not None:
-            progress(0.9 * i / n, f"scoring latents {i}/{n}")
-        if cancelled is not None and cancelled():
-            return None
-        s = le.score_latents(model, w[i:i + chunk], attrs)
-        for a in attrs:
-            parts[a].append(s[a])
-    scores = {a: np.concatenate(v) for a, v in parts.items()}
+            progress(0.9 * fraction, message)
+
     try:
-        le._save_scores(le.scores_path(model.path), params, scores)
-    except (AttributeError, OSError):
-        pass  # fit_directions scores again itself
-    if progress is not None:
-        progress(0.92, "fitting linear SVMs")
-    with torch.no_grad():
-        dirs, _, failed = le.fit_directions(model, model.path, attrs, n=n, seed=seed)
+        with torch.no_grad():
+            dirs, _, failed = fit_directions(model, model.path, list(ATTRIBUTES), n=n, seed=0,
+                                             progress=scoring, cancelled=cancelled)
+    except Cancelled:
+        return None
     if not dirs:
         raise ModiError("no direction could be fitted: " + "; ".join(f"{k}: {v}" for k, v in failed.items()))
     out = load_direction_set(directions_file(model.path), model.hash, model.latent_dim, model.n_latent)

@@ -94,12 +94,12 @@ def umap_embed(x: np.ndarray, seed: int, rid=None) -> np.ndarray:
 
 
 def embed(x: np.ndarray, method: str, seed: int = 0, rid=None) -> np.ndarray:
-    """(N, D) -> (N, 2) float32 in [0.05, 0.95]² (UMAP here; t-SNE/PCA via modi.latent_map)."""
-    from modi.latent_map import _normalise
-    from modi.latent_map import embed as lm_embed
+    """(N, D) -> (N, 2) float32 in [0.05, 0.95]² (UMAP here; t-SNE/PCA via modi.latent.map)."""
+    from modi import embed_latents as lm_embed
+    from modi import fit_unit_square
 
     if method == "umap" and len(x) >= 5 and np.ptp(x, axis=0).any():
-        return _normalise(np.asarray(umap_embed(x, seed, rid), np.float64), 0.05)
+        return fit_unit_square(np.asarray(umap_embed(x, seed, rid), np.float64), 0.05)
     report = (lambda f, m: _say(id=rid, p=f, msg=m)) if rid is not None else None
     return lm_embed(x, method, seed=seed, progress=report)
 

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from modi.errors import ModiError
+from modi import ModiError
 
-from .options import check_outputs
 from .controller import Controller
 from .jobs import Session, make_worker
+from .options import check_outputs
 from .scene_build import FPS, build_scene
 from .state import ExplorerState, load_state
 

@@ -1,7 +1,7 @@
 """Bring your own BVH (worker side): read, map to the model's skeleton, cut a 64-frame window,
 encode it into W+.
 
-    BVH --modi.bvh.read_bvh--> BVHData --modi.motion.bvh_to_clip--> Clip (model joints by name,
+    BVH --modi.io.bvh.read_bvh--> BVHData --modi.motion.representation.bvh_to_clip--> Clip (model joints by name,
     30 fps; SkeletonError names the missing joints) --> representation (E, 4, T), held up to 64
     frames --> window [start, start + 64), rebased (its trajectory starts at x = z = 0, like every
     generated motion) --> W+ by the encoder, else by optimisation.
@@ -9,8 +9,8 @@ encode it into W+.
 Which encoder: the path given (an error if it does not load), else $MODI_ENCODER, else
 ``<ckpt stem>.encoder.safetensors`` / ``encoder.safetensors`` beside the checkpoint (the shipped
 ``assets/encoder.safetensors`` sits beside ``assets/default.safetensors``), else the shipped asset.
-Candidates trained for another generator are skipped (``modi.encoder.check_generator``).  With
-none, or with method 'optimisation', ``modi.inversion.optimize_wplus`` runs Adam on W+ in chunks
+Candidates trained for another generator are skipped (``modi.nn.encoder.check_generator``).  With
+none, or with method 'optimisation', ``modi.apps.inversion.optimize_wplus`` runs Adam on W+ in chunks
 (progress and cancellation between them; the peak learning rate decays over the chunks).
 
 The original is shown through ``Model.decode`` of the same window, so it is placed and scaled
@@ -20,7 +20,6 @@ exactly like the generated reconstruction it is compared with.
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from modi.errors import CheckpointError, ModiError
+from modi import CheckpointError, ModiError, encoder_candidates
 
 WIN = 64
 OPT_STEPS = 200
@@ -70,8 +69,7 @@ class ClipCache:
         self.size = size
 
     def clip(self, model, path: str):
-        from modi.bvh import read_bvh
-        from modi.motion import bvh_to_clip
+        from modi import bvh_to_clip, read_bvh
 
         p = Path(path)
         try:
@@ -120,8 +118,7 @@ class ClipCache:
 
 def window_rep(clip, n_joints: int, start: int) -> np.ndarray:
     """Clip -> raw window (E, 4, 64) from ``start`` (short clips hold their last pose), rebased."""
-    from modi.apps import pad_rep
-    from modi.motion import clip_to_representation, rebase_window
+    from modi import clip_to_representation, pad_rep, rebase_window
 
     rep = pad_rep(clip_to_representation(clip).astype(np.float64), n_joints, WIN)
     return rebase_window(rep[..., start:start + WIN], n_joints).astype(np.float32)
@@ -134,7 +131,7 @@ class EncoderCache:
         self._enc: dict = {}
 
     def load(self, path: Path, model):
-        from modi.encoder import load_encoder
+        from modi import load_encoder
 
         key = (str(path.resolve()), path.stat().st_mtime_ns, model.hash)
         with self._lock:
@@ -146,26 +143,6 @@ class EncoderCache:
         return enc
 
 
-def encoder_candidates(model) -> list[Path]:
-    """Where an encoder for ``model`` is looked for when none is given (see the module docstring)."""
-    from modi.assets import ENCODER
-
-    out = []
-    if os.environ.get("MODI_ENCODER"):
-        out.append(Path(os.environ["MODI_ENCODER"]))
-    if model.path:
-        ck = Path(model.path)
-        out += [ck.with_name(ck.stem + ".encoder.safetensors"), ck.with_name("encoder.safetensors")]
-    out.append(ENCODER)
-    seen, uniq = set(), []
-    for p in out:
-        k = str(p.resolve()) if p.exists() else str(p)
-        if k not in seen:
-            seen.add(k)
-            uniq.append(p)
-    return uniq
-
-
 def find_encoder(model, cache: EncoderCache, path: str | None = None):
     """(encoder, file, note): the given file (ModiError if it does not load for this model), else
     the first candidate that loads; (None, '', why) when there is none."""
@@ -175,7 +152,7 @@ def find_encoder(model, cache: EncoderCache, path: str | None = None):
             raise ModiError(f"{p}: no such encoder file")
         return cache.load(p, model), str(p), ""
     why = []
-    for p in encoder_candidates(model):
+    for p in encoder_candidates(model.path or None):
         if not p.is_file():
             continue
         try:
@@ -190,11 +167,11 @@ def find_encoder(model, cache: EncoderCache, path: str | None = None):
 
 def optimise(model, raw: np.ndarray, steps: int = OPT_STEPS, chunk: int = OPT_CHUNK, init=None,
              progress=None, cancelled=None) -> np.ndarray | None:
-    """W+ (L, D) of one raw window by Adam (modi.inversion.optimize_wplus) in chunks of ``chunk``
+    """W+ (L, D) of one raw window by Adam (modi.apps.inversion.optimize_wplus) in chunks of ``chunk``
     steps, peak lr 0.1 decaying (cosine) over the chunks; None when cancelled."""
     import torch
 
-    from modi.inversion import optimize_wplus
+    from modi import optimize_wplus
 
     x = torch.as_tensor(np.asarray(raw, np.float32))[None]
     w = None if init is None else torch.as_tensor(np.asarray(init, np.float32))[None]
@@ -216,9 +193,10 @@ def optimise(model, raw: np.ndarray, steps: int = OPT_STEPS, chunk: int = OPT_CH
 def fit_errors(model, raw: np.ndarray, w_plus: np.ndarray) -> dict:
     """How closely G(W+) reproduces the rebased window raw (E, 4, 64): mean joint error in cm with
     the root aligned per frame (the pose) and without (the pose plus the trajectory), and the mean
-    joint-rotation error in degrees (modi.inversion.pose_errors)."""
+    joint-rotation error in degrees (modi.apps.inversion.pose_errors)."""
     import torch
-    from modi.inversion import pose_errors
+
+    from modi import pose_errors
 
     rec = model.synthesize_raw(torch.as_tensor(w_plus)[None])
     err = pose_errors(rec, torch.as_tensor(raw)[None], model.skeleton)
@@ -235,7 +213,7 @@ def encode_window(model, raw: np.ndarray, method: str, enc_cache: EncoderCache, 
     if method != "optimisation":
         enc, file, note = find_encoder(model, enc_cache, encoder_path)
         if enc is not None:
-            from modi.encoder import invert
+            from modi import invert
 
             with torch.no_grad():
                 w = invert(model, torch.as_tensor(raw)[None], enc)

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from modi.errors import ModiError
+from modi import ModiError
 
 from .latents import motion_spec
 from .render.camera import OrbitCamera
-from .scene_build import auto_camera, camera_for, placed_joints
+from .scene_build import camera_for, follow_offset, framing_points, reference_camera
 from .state import IMPORT_VIEWS, MAX_EDIT_STEP, Imported, Latent, encode_w, load_state, save_state
 
 
@@ -22,15 +22,12 @@ class CameraIntents:
         return camera_for(self.state, self.motion, aspect or self.aspect)
 
     def _edit_camera(self, fn) -> None:
-        st = self.state
-        if st.camera is None:
-            cam = auto_camera(self.motion, self.aspect) if self.motion is not None else None
-            if cam is None:
-                return
-        else:
-            cam = OrbitCamera.from_dict(st.camera)
+        """Apply fn to the reference camera (before following) and store it."""
+        if self.state.camera is None and self.motion is None:
+            return
+        cam = reference_camera(self.state, self.motion, self.aspect)
         fn(cam)
-        st.camera = cam.to_dict()
+        self.state.camera = cam.to_dict()
 
     def orbit(self, dx_deg: float, dy_deg: float) -> None:
         self._edit_camera(lambda c: c.rotate(dx_deg, dy_deg))
@@ -46,15 +43,25 @@ class CameraIntents:
         if self.motion is None:
             return
         cam = OrbitCamera.from_dict(self.state.camera) if self.state.camera else OrbitCamera()
-        cam.frame(placed_joints(self.motion).reshape(-1, 3), self.aspect, 1.05)
+        cam.frame(framing_points(self.state, self.motion), self.aspect, 1.2)
         self.state.camera = cam.to_dict()
 
     def reset_camera(self) -> None:
         self.state.camera = None
 
     def toggle_follow(self) -> None:
-        self.state.style.follow = not self.state.style.follow
+        self.set_follow(not self.state.style.follow)
 
+    def set_follow(self, on: bool) -> None:
+        """Follow the main character or stop; a stored camera keeps showing what it shows now."""
+        st = self.state
+        on = bool(on)
+        if on != st.style.follow and st.camera is not None and self.motion is not None:
+            shown = camera_for(st, self.motion, self.aspect)
+            st.style.follow = on
+            shown.target = shown.target - follow_offset(st, self.motion)
+            st.camera = shown.to_dict()
+        st.style.follow = on
 
 
 class FileIntents:

@@ -27,14 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from modi.errors import CheckpointError, ModiError
-from modi.latent_map import MapData, cache_key, load_cached, save_cached
+from modi import CheckpointError, MapData, ModiError, asset_dir, load_cached_map, map_cache_key, save_cached_map
 
 from .latents import MotionResult, compute_motion
 from .worker import Worker, cancelled_marker
-
-REPO = Path(__file__).resolve().parents[1]
-ASSETS = REPO / "assets"
 
 
 @dataclass
@@ -78,8 +74,9 @@ def cache_dirs(ckpt_path: str | None) -> list[Path]:
     $MODI_EXPLORER_CACHE or ~/.cache/modi-explorer."""
     user = Path(os.environ.get("MODI_EXPLORER_CACHE") or Path.home() / ".cache" / "modi-explorer")
     dirs = []
-    if ckpt_path and Path(ckpt_path).resolve().parent == ASSETS.resolve():
-        dirs.append(ASSETS)
+    shipped = asset_dir()
+    if ckpt_path and Path(ckpt_path).resolve().parent == shipped.resolve():
+        dirs.append(shipped)
     return dirs + [user]
 
 
@@ -122,7 +119,7 @@ class EmbedServer:
                 env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
                 self.proc = subprocess.Popen([sys.executable, "-m", "explorer.embedder", "--serve"],
                                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                                             bufsize=1, env=env, cwd=str(REPO))
+                                             bufsize=1, env=env)
                 self.ready = False
 
     def run(self, w: np.ndarray, method: str, ctx) -> np.ndarray | None:
@@ -203,7 +200,7 @@ class Session:
 
     # --- jobs -------------------------------------------------------------------------------
     def load(self, path: str, ctx) -> ModelInfo:
-        from modi.model import Model
+        from modi import Model
 
         ctx.progress(0.1, f"loading {Path(path).name}")
         model = Model.load(path)
@@ -289,9 +286,9 @@ class Session:
         ctx.tag = model.hash
         n, method, k = int(params["n"]), params["method"], int(params["k"])
         dirs = cache_dirs(model.path)
-        key = cache_key(model.hash, n, 0, method, k, 1.0)
+        key = map_cache_key(model.hash, n, 0, method, k, 1.0)
         for d in dirs:
-            hit = load_cached(d, key)
+            hit = load_cached_map(d, key)
             if hit is not None:
                 return MapResult(hit, "final", True, True, str(d))
         ctx.progress(0.02, f"sampling {n} latents")
@@ -306,31 +303,31 @@ class Session:
         ctx.progress(0.2, f"k-means, k={k}")
         from threadpoolctl import threadpool_limits
 
-        from modi.latent_map import cluster
+        from modi import cluster_latents
         with threadpool_limits(1):
-            labels = cluster(w, k)
+            labels = cluster_latents(w, k)
         pca = MapData(w, seeds, pca.coords, labels, "pca", k)
         if method == "pca":
             path = writable_cache_dir(dirs)
-            save_cached(path, key, pca)
+            save_cached_map(path, key, pca)
             return MapResult(pca, "final", True, False, str(path))
         ctx.post(MapResult(pca, "clusters", True), "clusters")
         if ctx.cancelled():
             return cancelled_marker()
         if self.embedder is None:
-            from modi.latent_map import embed
-            coords = embed(w, method, progress=lambda f, m: ctx.progress(0.3 + 0.7 * f, m))
+            from modi import embed_latents
+            coords = embed_latents(w, method, progress=lambda f, m: ctx.progress(0.3 + 0.7 * f, m))
         else:
             coords = self.embedder.run(w, method, ctx)
             if coords is None:
                 return cancelled_marker()
         data = MapData(w, seeds, coords, labels, method, k)
         path = writable_cache_dir(dirs)
-        save_cached(path, key, data)
+        save_cached_map(path, key, data)
         return MapResult(data, "final", True, False, str(path))
 
     def export_bvh(self, payload: dict, ctx) -> str:
-        from modi.bvh import write_bvh
+        from modi import write_bvh
 
         model = self.require_model()
         motion = payload.get("motion") or self.last_motion

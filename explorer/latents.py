@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from modi.errors import ModiError
+from modi import ModiError
 
 from .state import ExplorerState, Latent, decode_w
 
@@ -279,14 +279,6 @@ def _plan(model, spec: dict, notes: list):
     return w_plus.astype(np.float32), main, positions, offsets, roles, notes
 
 
-def clean_feet_available() -> bool:
-    try:
-        import modi.footik as footik
-    except ImportError:
-        return False
-    return hasattr(footik, "clean_feet") and hasattr(footik, "clean_batch")
-
-
 def compute_motion(model, spec: dict, batch_size: int = 32, progress=None, directions=None,
                    original=None, score_attrs=()) -> MotionResult:
     """Synthesise everything spec asks for; progress(fraction, message) between chunks.
@@ -304,15 +296,13 @@ def compute_motion(model, spec: dict, batch_size: int = 32, progress=None, direc
     if len(batches) == 1:
         batch = batches[0]
     else:
-        from modi.model import MotionBatch
+        from modi import MotionBatch
         batch = MotionBatch(*[np.concatenate([getattr(b, f) for b in batches])
                               for f in ("raw", "quats", "root", "contacts", "joints")])
     if spec.get("clean_feet"):
-        if clean_feet_available():
-            from modi.footik import clean_batch
-            batch = clean_batch(model, batch)
-        else:
-            notes.append("foot clean-up is not available in this build")
+        from modi import clean_batch
+
+        batch = clean_batch(model, batch)
     joints = np.asarray(batch.joints, np.float32)
     contacts = np.asarray(batch.contacts, np.float32)
     scores = {}

@@ -4,17 +4,10 @@ bad arguments fail before torch loads)."""
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
-from modi.errors import ModiError, RenderError
+from modi import ModiError
 
-REPO = Path(__file__).resolve().parents[1]
-DEFAULT_CKPT = REPO / "assets" / "default.safetensors"
-NO_CKPT_HELP = (
-    "no checkpoint found. Pass --ckpt PATH, set MODI_CKPT=PATH, or put a trained checkpoint at "
-    f"{DEFAULT_CKPT}. To train one: `modi data prepare SOURCES --out data/train.npz` then "
-    "`modi train --data data/train.npz --out runs/mine` and use runs/mine/checkpoint.safetensors."
-)
+from .render.errors import RenderError
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -37,18 +30,6 @@ def check_outputs(screenshot, video, frames: int, size) -> None:
         if size[0] % 2 or size[1] % 2:
             raise RenderError(f"{video}: video size must be even (libx264/yuv420p), got {size[0]}x{size[1]}; "
                               f"try --size {size[0] + size[0] % 2}x{size[1] + size[1] % 2}")
-
-
-def resolve_checkpoint(arg: str | None) -> str:
-    """--ckpt, else $MODI_CKPT, else assets/default.safetensors; ModiError with help if none."""
-    for source, value in (("--ckpt", arg), ("MODI_CKPT", os.environ.get("MODI_CKPT"))):
-        if value:
-            if not Path(value).is_file():
-                raise ModiError(f"{source}: {value}: no such checkpoint file")
-            return str(Path(value).resolve())
-    if DEFAULT_CKPT.is_file():
-        return str(DEFAULT_CKPT)
-    raise ModiError(NO_CKPT_HELP)
 
 
 def limit_threads() -> None:

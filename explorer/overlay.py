@@ -47,7 +47,7 @@ def draw_view_text(app, dl, rect) -> None:
             text += f" · {n_edit} edit{'s' if n_edit > 1 else ''}"
         im = st.imported
         if im is not None and im.view_mode != "hidden":
-            text += " · original " + ("beside" if im.view_mode == "side_by_side" else "as ghost")
+            text += " · original " + ("beside" if im.view_mode == "side_by_side" else "overlaid (cyan)")
         if ctl.import_pending:
             text += " · importing..."
         if ctl.motion is None:

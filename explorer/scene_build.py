@@ -63,31 +63,67 @@ def placed_joints(motion: MotionResult) -> np.ndarray:
     return j
 
 
-def auto_camera(motion: MotionResult, aspect: float) -> OrbitCamera:
-    """The default view: turntable camera framing every character over the whole clip."""
-    cam = OrbitCamera()
+def shown_frames(state: ExplorerState, motion: MotionResult) -> np.ndarray:
+    """(T, B): the frame each character shows at every playback frame 0..T-1."""
+    t = motion.n_frames
+    f = np.arange(t)[:, None] + np.asarray(motion.offsets, np.int64)[None]
+    return f % t if state.playback.loop else np.clip(f, 0, t - 1)
+
+
+def _root_travel(motion: MotionResult, frames) -> np.ndarray:
+    """(..., 3) how far the main character's hips have moved along the ground (XZ) at ``frames``."""
+    hips = np.asarray(motion.joints[0, :, 0], np.float32)
+    d = hips[np.asarray(frames)] - hips[0]
+    d[..., 1] = 0.0
+    return d
+
+
+def follow_offset(state: ExplorerState, motion: MotionResult | None) -> np.ndarray:
+    """(3,) what ``style.follow`` adds to the camera target now: the main character's travel along
+    the ground since the clip's first frame (zero when follow is off)."""
+    if not state.style.follow or motion is None:
+        return np.zeros(3, np.float32)
+    return _root_travel(motion, frame_indices(state, motion)[0])
+
+
+def framing_points(state: ExplorerState, motion: MotionResult) -> np.ndarray:
+    """(N, 3) what the automatic camera and F frame: every joint shown over the whole clip (the
+    non-ghost characters when there are several), each frame moved back by its follow offset when
+    the camera follows, so they stay in view while it moves."""
     pts = placed_joints(motion)
     main = [i for i, r in enumerate(motion.roles) if r not in GHOST_ROLES]
-    crowd = [i for i in main if motion.roles[i] != "original"]
+    sel = np.asarray(main if len(main) > 1 else range(len(motion.roles)))
+    if not state.style.follow:
+        return pts[sel].reshape(-1, 3)
+    idx = shown_frames(state, motion)  # (T, B)
+    seen = pts[sel[None, :], idx[:, sel]]  # (T, S, J, 3): what is on screen at each playback frame
+    return (seen - _root_travel(motion, idx[:, 0])[:, None, None, :]).reshape(-1, 3)
+
+
+def auto_camera(state: ExplorerState, motion: MotionResult, aspect: float) -> OrbitCamera:
+    """The default view (before following): a turntable camera framing ``framing_points``; a crowd
+    is seen from a little higher."""
+    cam = OrbitCamera()
+    crowd = [r for r in motion.roles if r not in GHOST_ROLES and r != "original"]
     if len(crowd) > 1 and not motion.roles[0].startswith("psi="):
-        cam.pitch_deg = 32.0  # a crowd reads better from a little higher
-    cam.frame(pts[main].reshape(-1, 3) if len(main) > 1 else pts.reshape(-1, 3), aspect=aspect, margin=1.05)
+        cam.pitch_deg = 32.0
+    cam.frame(framing_points(state, motion), aspect=aspect, margin=1.2)
     return cam
 
 
-def camera_for(state: ExplorerState, motion: MotionResult | None, aspect: float) -> OrbitCamera:
-    """The camera the state asks for (auto-framed when state.camera is None), following the main
-    character when style.follow is on."""
+def reference_camera(state: ExplorerState, motion: MotionResult | None, aspect: float) -> OrbitCamera:
+    """The stored camera, else the automatic one (else a default): what the user orbits, pans and
+    zooms; ``camera_for`` adds the follow offset to it."""
     if state.camera is not None:
-        cam = OrbitCamera.from_dict(state.camera)
-    elif motion is not None:
-        cam = auto_camera(motion, aspect)
-    else:
-        cam = OrbitCamera()
-    if state.style.follow and motion is not None:
-        i = frame_indices(state, motion)[0]
-        hips = placed_joints(motion)[0, i, 0]
-        cam.target = np.array([hips[0], cam.target[1], hips[2]], np.float32)
+        return OrbitCamera.from_dict(state.camera)
+    return auto_camera(state, motion, aspect) if motion is not None else OrbitCamera()
+
+
+def camera_for(state: ExplorerState, motion: MotionResult | None, aspect: float) -> OrbitCamera:
+    """The camera to draw with: ``reference_camera`` moved along with the main character when
+    style.follow is on."""
+    cam = reference_camera(state, motion, aspect)
+    cam.target = (cam.target + follow_offset(state, motion)).astype(np.float32)
     return cam
 
 
@@ -131,7 +167,7 @@ def build_scene(state: ExplorerState, motion: MotionResult, skeleton: Skeleton,
                 colors[i] = ORIGINAL_COLOR
                 labels.append((above(i), "original"))
         if roles[0] == "main":
-            text = what if "original" in roles else f"{what} · ghost: original"
+            text = what if "original" in roles else f"{what} · original: cyan sticks"
             labels.append((above(0), text))
     n_crowd = sum(1 for r in roles if r not in GHOST_ROLES and r != "original")
     main = np.flatnonzero(body)
@@ -147,11 +183,13 @@ def build_scene(state: ExplorerState, motion: MotionResult, skeleton: Skeleton,
         else:
             idx = np.clip(fi[:, None] - k[None], 0, motion.n_frames - 1)
         trail = joints_all[b[:, None], idx, 0][main]
-    ghost = pose[~body] if (~body).any() else None
+    on_top = np.array([r == "ghost original" for r in roles])  # the original over its reconstruction
+    ghost = pose[~body & ~on_top] if (~body & ~on_top).any() else None
     frame = SceneFrame(
         joints=pose[main], parents=np.asarray(skeleton.parents), style=state.style.shape,
         colors=colors[main], contacts=contacts, foot_joints=np.asarray(skeleton.feet, np.int64),
-        trail=trail, ghost=ghost, selected=0 if n_crowd > 1 and not roles[0].startswith("psi=") else None,
+        trail=trail, ghost=ghost, overlay=pose[on_top] if on_top.any() else None,
+        selected=0 if n_crowd > 1 and not roles[0].startswith("psi=") else None,
         joint_names=tuple(skeleton.names), rest=skeleton.rest,
     )
     return frame, camera_for(state, motion, aspect), labels

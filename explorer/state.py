@@ -5,7 +5,7 @@ worker and the scene builder consume it.  Latents are stored self-contained: an 
 a W vector (base64 of little-endian float32; D values = one W, L·D values = a W+, slot-major, e.g.
 an imported BVH's encoding), so a saved file reproduces the same motion.  An imported BVH is kept as
 its path + window start + view mode (the original is re-read from the file to be shown beside the
-reconstruction); edits are direction name -> step along the unit normal, on a W+ slot range.
+reconstruction); edits are direction name -> step along the direction, on a W+ slot range.
 
     s = ExplorerState()
     s.psi = 0.5
@@ -23,8 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from modi.atomic import atomic_write_text
-from modi.errors import ModiError
+from modi import ModiError, atomic_write_text
 
 STATE_VERSION = 2  # 2: imported BVH, edit; version-1 files load with neither
 VIEWS = ("single", "interp", "mix", "psi_strip")
@@ -113,7 +112,7 @@ class Style:
     show_trail: bool = True
     show_contacts: bool = True
     show_ghosts: bool = True  # interpolation view: A and B as ghosts beside the blend
-    follow: bool = False  # camera target follows the character
+    follow: bool = True  # the camera moves along with the main character
     ui_scale: float = 1.0
 
 
@@ -145,7 +144,8 @@ class Imported:
 @dataclass
 class Edit:
     """Semantic edits: W+ slots [slots[0], slots[1]] (inclusive; None = all) of every shown
-    character move by sum(step · n) after truncation (n: the direction's unit normal in W)."""
+    character move by sum(step · n) after truncation (n: the direction's vector, (D,) in W or one per
+    W+ slot)."""
 
     steps: dict = field(default_factory=dict)  # direction name -> step (W units)
     slots: list | None = None

@@ -8,11 +8,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from modi.errors import RenderError
-
+from .render.errors import RenderError
 from .state import ExplorerState, save_state
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 class VideoJob:
@@ -47,5 +44,5 @@ def start_video(state: ExplorerState, path, frames: int, size) -> VideoJob:
     log = tempfile.TemporaryFile()
     cmd = [sys.executable, "-m", "explorer.app", "--headless", "--ckpt", str(Path(state.checkpoint).resolve()), "--state", tmp,
            "--video", str(path), "--frames", str(int(frames)), "--size", f"{w}x{h}"]
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=str(REPO))
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
     return VideoJob(proc, Path(path), tmp, log)

@@ -18,7 +18,7 @@ import traceback
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from modi.errors import ModiError
+from modi import ModiError
 
 
 @dataclass

@@ -21,5 +21,6 @@ class CheckpointError(ModiError):
     """A checkpoint is missing, truncated, or belongs to another skeleton/config."""
 
 
-class RenderError(ModiError):
-    """The OpenGL/EGL stack could not render (no context, bad size, encoder failure)."""
+
+class Cancelled(Exception):
+    """A long job stopped because its caller asked it to (not an error: nothing is reported)."""

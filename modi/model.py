@@ -12,15 +12,15 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .checkpoint import file_hash, load_checkpoint, unprefixed
-from .errors import CheckpointError
-from .generator import Generator, ModelConfig
-from .hierarchy import build_hierarchy
-from .losses import contact_probability
-from .motion import Clip, clip_fk, clip_to_bvh, live_feature_mask, split_representation
-from .nn.topology import grid_topology, skeleton_topology
-from .normalization import Normalizer
-from .skeleton import Skeleton
+from modi.errors import CheckpointError
+from modi.io.checkpoint import file_hash, load_checkpoint, unprefixed
+from modi.motion.hierarchy import build_hierarchy
+from modi.motion.normalization import Normalizer
+from modi.motion.representation import Clip, clip_fk, clip_to_bvh, live_feature_mask, split_representation
+from modi.motion.skeleton import Skeleton
+from modi.nn.generator import Generator, ModelConfig
+from modi.nn.losses import contact_probability
+from modi.nn.topology import grid_topology, skeleton_topology
 
 
 def topology_for(cfg: ModelConfig, skeleton: Skeleton):
@@ -162,3 +162,11 @@ class Model:
 
     def to_bvh(self, batch: MotionBatch, i: int):
         return clip_to_bvh(self.clip(batch, i), self.skeleton)
+
+
+def load_model(path=None, device: str = "cpu") -> Model:
+    """The generator at ``path``, else $MODI_CKPT, else the shipped default (see
+    :func:`modi.io.assets.resolve_checkpoint`)."""
+    from modi.io.assets import resolve_checkpoint
+
+    return Model.load(resolve_checkpoint(path), device)

@@ -17,6 +17,32 @@ from .skeleton_pose import BoneLayout, bone_frames, rigid_inverse, skinning_matr
 BONES_TEXTURE_UNIT = 1
 
 
+def program_layout(prog, buffer, fmt: str, *attrs) -> tuple | None:
+    """``(buffer, fmt, *attrs)`` for ``ctx.vertex_array`` with the attributes ``prog`` lacks (the
+    compiler dropped them, e.g. normals in a depth pass) turned into padding; None when it uses none.
+
+    moderngl's ``skip_errors`` is no substitute: it maps a missing name to location -1, which is
+    ``gl_InstanceID``'s, and so calls glVertexAttribPointer(-1) -> GL_INVALID_VALUE."""
+    tokens = fmt.split()
+    divisor = ""
+    if "/" in tokens[-1]:
+        tokens[-1], divisor = tokens[-1].split("/")
+        divisor = "/" + divisor
+    if len(tokens) != len(attrs):
+        raise ValueError(f"format {fmt!r} does not match attributes {attrs}")
+    kept, out = [], []
+    for token, name in zip(tokens, attrs):
+        if isinstance(prog.get(name, None), moderngl.Attribute):
+            kept.append(name)
+            out.append(token)
+        else:  # e.g. '3f' -> '3x4': the same 12 bytes, skipped
+            count, kind = int(token[:-1] or 1), token[-1]
+            if kind not in "fiu":
+                raise ValueError(f"cannot pad attribute format {token!r}")
+            out.append(f"{count}x4")
+    return (buffer, " ".join(out) + divisor, *kept) if kept else None
+
+
 class _InstancedShape:
     """One static indexed mesh drawn with a (possibly shared) instance buffer; a VAO per program."""
 
@@ -37,13 +63,9 @@ class _InstancedShape:
         if gen != self.instances.generation:
             if vao is not None:
                 vao.release()
-            vao = self.ctx.vertex_array(
-                prog,
-                [(self.mesh.vbo, *self.mesh_layout), (self.instances.buffer, *self.inst_layout)],
-                index_buffer=self.mesh.ibo,
-                index_element_size=4,
-                skip_errors=True,
-            )
+            content = [c for c in (program_layout(prog, self.mesh.vbo, *self.mesh_layout),
+                                   program_layout(prog, self.instances.buffer, *self.inst_layout)) if c]
+            vao = self.ctx.vertex_array(prog, content, index_buffer=self.mesh.ibo, index_element_size=4)
             self._vaos[prog.glo] = (self.instances.generation, vao)
         vao.render(moderngl.TRIANGLES, instances=count)
 

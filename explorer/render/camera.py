@@ -128,18 +128,34 @@ class OrbitCamera:
         self.distance = float(np.clip(self.distance * factor**steps, 0.05, 0.45 * self.far))
 
     def frame(self, points: np.ndarray, aspect: float = 16.0 / 9.0, margin: float = 1.1) -> None:
-        """Aim at the bounding sphere of ``points`` (N, 3) and back off until it fits."""
+        """Keep yaw and pitch; place the eye so that every point (N, 3) projects inside the view
+        shrunk by ``margin``, as close as that allows and with equal room left and right, above and
+        below; the target goes to the depth of the points' bounding-box centre."""
         pts = np.asarray(points, np.float64).reshape(-1, 3)
         pts = pts[np.all(np.isfinite(pts), axis=1)]
         if len(pts) == 0:
             return
-        lo, hi = pts.min(0), pts.max(0)
-        center = (lo + hi) / 2.0
-        radius = max(float(np.linalg.norm(pts - center, axis=1).max()), 0.05)
-        half_v = math.radians(self.fov_deg) / 2.0
-        half_h = math.atan(math.tan(half_v) * aspect)
-        self.target = center.astype(np.float32)
-        self.distance = float(radius * margin / math.sin(min(half_v, half_h)))
+        right, up = (v.astype(np.float64) for v in self.right_up())
+        fwd = self.forward().astype(np.float64)
+        tan_v = math.tan(math.radians(self.fov_deg) / 2.0) / margin
+        tan_h = tan_v * float(aspect)
+        z = pts @ fwd
+
+        def tightest(s, t):
+            """Eye offset along one screen axis and the furthest-forward eye depth that sees every
+            point: |s - e| <= t (z - ez) bounds the eye by one line per side; they meet there."""
+            hi, lo = float(np.max(s - t * z)), float(np.max(-s - t * z))
+            return (hi - lo) / 2.0, -(hi + lo) / (2.0 * t)
+
+        ex, ez_h = tightest(pts @ right, tan_h)
+        ey, ez_v = tightest(pts @ up, tan_v)
+        ez = min(ez_h, ez_v, float(z.min()) - 2.0 * self.near)  # every point well in front of the eye
+        eye = right * ex + up * ey + fwd * ez
+        depth = float(((pts.min(0) + pts.max(0)) / 2.0 - eye) @ fwd)
+        if depth < 0.3:  # (nearly) a single point: back off a little
+            eye, depth = eye - fwd * (0.3 - depth), 0.3
+        self.distance = depth
+        self.target = (eye + fwd * depth).astype(np.float32)
         self.far = max(self.far, self.distance * 4.0 + 50.0)
 
     # -- state ------------------------------------------------------------------

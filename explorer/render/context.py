@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from modi.errors import RenderError
+from .errors import RenderError
 
 EGL_HELP = (
     "Could not create an OpenGL 3.3 context through EGL. On Debian/Ubuntu install the Mesa EGL stack: "

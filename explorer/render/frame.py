@@ -6,8 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from modi.errors import RenderError
-
+from .errors import RenderError
 from .mannequin import build_mannequin
 from .skeleton_pose import BoneLayout
 
@@ -31,6 +30,7 @@ class Look:
     contact: tuple = (1.0, 0.80, 0.15)
     select: tuple = (1.0, 1.0, 1.0)
     ghost: tuple = (0.85, 0.92, 1.0, 0.38)
+    overlay: tuple = (0.0, 0.95, 1.0)  # cyan: unlike the orange default and every palette colour
     bone_radius: float = 0.022
     joint_radius: float = 0.034
     head_radius: float = 0.085
@@ -49,6 +49,7 @@ class SceneFrame:
     foot_joints: np.ndarray | None = None  # (2,) joint indices that ``contacts`` refers to
     trail: np.ndarray | None = None  # (N, K, 3) root trail, oldest first
     ghost: np.ndarray | None = None  # (G, J, 3) or (J, 3): overlaid semi-transparent skeletons
+    overlay: np.ndarray | None = None  # (K, J, 3) or (J, 3): bright stick figures drawn over everything
     selected: int | None = None
     joint_names: tuple | None = None  # improves the mannequin's proportions (head, hands, torso)
     rest: np.ndarray | None = None  # (J, 3) rest pose for skinning; default: character 0 now
@@ -69,11 +70,19 @@ class SceneFrame:
 
     def checked_ghost(self) -> np.ndarray:
         """(G, J, 3) float32, G = 0 when there is no ghost."""
-        if self.ghost is None:
+        return self._skeletons("ghost")
+
+    def checked_overlay(self) -> np.ndarray:
+        """(K, J, 3) float32, K = 0 when there is no overlay."""
+        return self._skeletons("overlay")
+
+    def _skeletons(self, name: str) -> np.ndarray:
+        value = getattr(self, name)
+        if value is None:
             return np.zeros((0, len(self.parents), 3), np.float32)
-        g = np.asarray(self.ghost, np.float32)
-        if g.shape[-2:] != (len(self.parents), 3):
-            raise RenderError(f"SceneFrame.ghost must be (G, J={len(self.parents)}, 3) or (J, 3), got {g.shape}")
+        g = np.asarray(value, np.float32)
+        if g.shape[-2:] != (len(self.parents), 3) or not np.all(np.isfinite(g)):
+            raise RenderError(f"SceneFrame.{name} must be finite, (G, J={len(self.parents)}, 3) or (J, 3), got {g.shape}")
         return g.reshape(-1, len(self.parents), 3)
 
     def rgba(self) -> np.ndarray:

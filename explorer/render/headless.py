@@ -8,9 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from modi.errors import RenderError
-
 from .context import OffscreenTarget, create_offscreen_context
+from .errors import RenderError
 from .scene import SceneFrame, SceneRenderer
 
 _lock = threading.Lock()

@@ -10,8 +10,7 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
-from modi.errors import RenderError
-
+from .errors import RenderError
 from .programs import SHADER_DIR, DynamicBuffer, load_program
 
 STYLE_DISC, STYLE_RING, STYLE_OUTLINED = 0.0, 1.0, 2.0

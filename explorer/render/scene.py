@@ -3,7 +3,8 @@
 Per ``draw``: (1) shadow depth pass from the light (characters only); (2) the sky + ground, cached
 per camera and blitted (colour and depth) into the target; (3) the characters, one instanced draw
 for the whole crowd; (4) the ground shadow over the casters' footprint; (5) ground overlays (root
-trails, contact discs, selection ring); (6) semi-transparent ghost skeletons.
+trails, contact discs, selection ring); (6) semi-transparent ghost skeletons; (7) overlay sticks, drawn
+over everything (an imported original on its reconstruction).
 
 Fragment shading and pipeline stalls dominate on llvmpipe, so: resources written every frame are
 ring-buffered or orphaned, the shadow map's size follows the scene, distant characters use
@@ -57,6 +58,7 @@ class SceneRenderer:
         self.background = BackgroundCache(ctx)
         self.sticks = StickBatch(ctx, self.programs)
         self.ghosts = StickBatch(ctx, self.programs)
+        self.on_top = StickBatch(ctx, self.programs)
         self.proxy = StickBatch(ctx, self.programs)
         self.skinned = SkinnedBatch(ctx, self.programs)
         self._assets: SkeletonAssets | None = None
@@ -156,7 +158,7 @@ class SceneRenderer:
         ctx, lk = self.ctx, self.look
         width, height = int(width), int(height)
         target = ctx.fbo if ctx.fbo is not None else ctx.detect_framebuffer()
-        joints, ghost = frame.checked_joints(), frame.checked_ghost()
+        joints, ghost, overlay = frame.checked_joints(), frame.checked_ghost(), frame.checked_overlay()
         n = len(joints)
         rgba = frame.rgba()
         flags = np.zeros(n, np.float32)
@@ -166,13 +168,18 @@ class SceneRenderer:
         focal_px = height / (2.0 * np.tan(np.radians(camera.fov_deg) / 2.0))
         far = 1.7 * focal_px / max(float(camera.distance), 1e-3) < self.far_pixels
         use_proxy, shadows = False, self.shadows and n > 0
-        if n or len(ghost):
-            assets = self._assets = SkeletonAssets.for_frame(self._assets, frame, joints if n else ghost, lk)
+        if n or len(ghost) or len(overlay):
+            poses = joints if n else (ghost if len(ghost) else overlay)
+            assets = self._assets = SkeletonAssets.for_frame(self._assets, frame, poses, lk)
             if n:
                 use_proxy = self._update_characters(frame, assets, joints, rgba, flags, feet, joint_colors, far)
             if len(ghost):
                 g = np.tile(np.array(lk.ghost, np.float32), (len(ghost), 1))
                 self.ghosts.update(assets.layout, ghost, g, np.zeros(len(ghost), np.float32), lk.bone_radius,
+                                   assets.joint_radius, assets.joint_mask)  # fmt: skip
+            if len(overlay):
+                c = np.tile(np.array([*lk.overlay, 1.0], np.float32), (len(overlay), 1))
+                self.on_top.update(assets.layout, overlay, c, np.zeros(len(overlay), np.float32), lk.bone_radius,
                                    assets.joint_radius, assets.joint_mask)  # fmt: skip
         ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         if shadows:
@@ -212,8 +219,28 @@ class SceneRenderer:
             self.ghosts.draw(far=far)
             target.depth_mask = True
             ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
-        self.last_stats = {"characters": n, "ghosts": len(ghost), "style": frame.style, "far_lod": far,
-                           "shadow_proxy": use_proxy, "background": "blit" if blitted else ("replay" if cached else "drawn")}
+        if len(overlay):
+            self._draw_on_top(target, far)
+        self.last_stats = {"characters": n, "ghosts": len(ghost), "overlays": len(overlay), "style": frame.style,
+                           "far_lod": far, "shadow_proxy": use_proxy,
+                           "background": "blit" if blitted else ("replay" if cached else "drawn")}
+
+    def _draw_on_top(self, target, far: bool) -> None:
+        """The overlay sticks, unshadowed, over everything drawn so far: the depth buffer is cleared
+        (the colours kept), so only they hide one another."""
+        ctx = self.ctx
+        viewport = ctx.viewport
+        target.color_mask = (False, False, False, False)
+        target.clear(depth=1.0)
+        target.color_mask = (True, True, True, True)
+        target.use()  # (moderngl applies the restored colour mask when the framebuffer is bound)
+        ctx.viewport = viewport
+        prog = self.programs["stick_far" if far else "stick"]
+        set_uniforms(prog, u_shadow_on=0.0)
+        ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        self.on_top.draw(far=far)
+        ctx.disable(moderngl.CULL_FACE)
+        set_uniforms(prog, u_shadow_on=1.0 if self.shadows else 0.0)
 
     def _draw_backdrop(self, cached=None) -> None:
         """Ground then sky (the sky only fills pixels still at depth 1); ``cached`` replays colours."""
@@ -222,7 +249,8 @@ class SceneRenderer:
         self.backdrop.draw_sky(cached)
 
     def release(self) -> None:
-        for obj in (self.background, self.sticks, self.ghosts, self.proxy, self.skinned, self.backdrop, self.shadow_map):
+        for obj in (self.background, self.sticks, self.ghosts, self.on_top, self.proxy, self.skinned, self.backdrop,
+                    self.shadow_map):
             obj.release()
         for prog in self.programs.values():
             prog.release()

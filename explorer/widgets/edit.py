@@ -1,5 +1,5 @@
-"""Edit: one slider per semantic direction (a step along its unit normal in W, on a chosen range
-of W+ slots), the shown motion's live attribute score, the selected direction's response curve
+"""Edit: one slider per semantic direction (a step along it - an SVM normal, mean gradient or
+orthogonalised normal in W, or a W+ path direction - on a chosen range of W+ slots), the shown motion's live attribute score, the selected direction's response curve
 (score vs step, computed in the worker) and diagnostics (validation accuracy, cosine matrix).
 Without a directions file for the checkpoint: a button that computes them in the background."""
 
@@ -23,6 +23,24 @@ NEUTRAL, POSITIVE, NEGATIVE = (np.array(c) for c in ((0.22, 0.24, 0.28), (0.95, 
 
 
 VARIANTS = {".ortho": " (orth)", ".grad": " (grad)", ".path": " (path)"}   # orthogonalised, mean gradient, W+ path
+
+
+KIND_TITLES = {"svm": "SVM normal in W", "gradient": "mean-gradient direction in W",
+               "path": "W+ path direction", "ortho": "SVM normal in W, orthogonalised"}
+
+
+def step_tooltip(kind: str, radius: float) -> str:
+    """The step slider's tooltip for a direction of ``kind`` (``explorer.edits.direction_kind``)."""
+    what = {
+        "svm": "step along the unit SVM normal in W (the attribute's fitted linear boundary)",
+        "gradient": "step along the mean-gradient direction in W (unit; the attribute's gradient averaged over samples)",
+        "path": "step along the W+ path direction: one vector per synthesis slot, a step moving each slot by "
+                "about that much on average (optimised so that every step raises the score)",
+        "ortho": "step along the SVM normal in W orthogonalised against the other directions (unit)",
+    }.get(kind, "step along the direction")
+    reach = ("the radius it was optimised for" if kind == "path"
+             else "twice the fitted boundary distance")
+    return f"{what}. ±{radius:.2f} = {reach}. Ctrl+click to type; right-click: 0"
 
 
 def short_name(name: str) -> str:
@@ -72,15 +90,16 @@ def _sliders(ui: UI, d) -> None:
         imgui.align_text_to_frame_padding()
         if imgui.selectable(f"{short_name(name)}##sel{name}", ed.selected == name)[0]:
             ctl.select_direction(name)
-        tip(f"{name}: validation accuracy {d.val_accuracy[name]:.2f}; click to plot its response curve")
+        kind = d.kinds.get(name, "svm")
+        tip(f"{name} ({KIND_TITLES.get(kind, kind)}): validation accuracy {d.val_accuracy[name]:.2f}; "
+            "click to plot its response curve")
         imgui.table_next_column()
         step = float(ed.steps.get(name, 0.0))
         r = max(ctl.direction_radius(name), abs(step))  # a typed-in step beyond ±r stays visible
         imgui.set_next_item_width(-1)
         changed, v = imgui.slider_float(f"##step{name}", step, -r, r, "%+.2f")
         record(ui, f"edit_{name}")
-        tip(f"step along the unit normal in W (±{r:.2f} = twice the fitted boundary distance). "
-            "Ctrl+click to type; right-click: 0")
+        tip(step_tooltip(kind, r))
         if changed:
             ctl.set_edit_step(name, v)
         if imgui.is_item_clicked(imgui.MouseButton_.right):

@@ -43,7 +43,7 @@ def draw(ui: UI) -> None:
             same_line_if_fits(name)
         if imgui.radio_button(name, im.view_mode == mode):
             ctl.set_import_view(mode)
-    tip("The original window beside the reconstruction (ivory), or overlaid as a ghost.")
+    tip("The original window beside the reconstruction (ivory), or overlaid on it as cyan sticks drawn on top.")
     showing = ctl.state.latent.w == im.w and ctl.state.view == "single"
     if imgui.small_button("show reconstruction" if not showing else "showing it"):
         ctl.use_imported("current")

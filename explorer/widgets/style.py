@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from imgui_bundle import imgui
 
-from ..latents import clean_feet_available
 from .common import UI, tip
 
 
@@ -20,11 +19,10 @@ def draw(ui: UI) -> None:
         changed, v = imgui.checkbox(label, getattr(s, name))
         if changed:
             ctl.set_style(**{name: v})
-    if clean_feet_available():
-        changed, v = imgui.checkbox("clean feet (IK)", s.clean_feet)
-        tip("Plant the feet while their contact label is on (modi.footik).")
-        if changed:
-            ctl.set_style(clean_feet=v)
+    changed, v = imgui.checkbox("clean feet (IK)", s.clean_feet)
+    tip("Plant the feet while their contact label is on (modi.apps.footik).")
+    if changed:
+        ctl.set_style(clean_feet=v)
     if ui.pending_scale is None:
         ui.pending_scale = s.ui_scale
     _, ui.pending_scale = imgui.slider_float("UI scale", ui.pending_scale, 0.75, 2.5, "%.2f")

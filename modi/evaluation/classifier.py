@@ -131,7 +131,7 @@ def save_classifier(path, clf: Classifier, half: bool = True) -> None:
     """Write weights (fp16 when ``half``) + config/meta JSON as safetensors, atomically."""
     from safetensors.torch import save_file
 
-    from modi.atomic import atomic_path
+    from modi.io.atomic import atomic_path
 
     state = {k: (v.half() if half and v.is_floating_point() else v).detach().contiguous().cpu()
              for k, v in clf.state_dict().items()}
@@ -144,7 +144,7 @@ def load_classifier(path=None) -> Classifier:
     """Load a file from :func:`save_classifier` (default: the shipped assets/classifier.safetensors)."""
     from safetensors import SafetensorError, safe_open
 
-    from modi.assets import CLASSIFIER
+    from modi.io.assets import CLASSIFIER
 
     path = Path(path or CLASSIFIER)
     if not path.is_file():
@@ -171,7 +171,7 @@ def windows_to_joints(raw, skeleton, batch: int = 256) -> np.ndarray:
     """Raw representation windows (N, E, 4, T) -> FK joints (N, T, J, 3) float32 metres.
 
     FK runs in float32 (3x faster than float64; positions agree to ~2 µm)."""
-    from modi.motion import representation_to_joints
+    from modi.motion.representation import representation_to_joints
 
     out = [representation_to_joints(torch.as_tensor(raw[i:i + batch], dtype=torch.float32), skeleton).numpy()
            * np.float32(skeleton.unit_to_metre) for i in range(0, len(raw), batch)]
@@ -180,7 +180,7 @@ def windows_to_joints(raw, skeleton, batch: int = 256) -> np.ndarray:
 
 
 def _hips(names) -> tuple[int, int]:
-    from modi.attributes import JointRoles
+    from modi.latent.attributes import JointRoles
 
     r = JointRoles.from_names(list(names))
     return r["l_upper_leg"], r["r_upper_leg"]

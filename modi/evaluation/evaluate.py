@@ -184,9 +184,9 @@ def format_table(result: dict) -> str:
 
 def plot_histograms(result: dict, labels: list[str], path) -> None:
     """Bar chart of predicted-class fractions per set (real train/test, each checkpoint)."""
-    from modi.plots import _plt, _save
+    from modi.io.plots import pyplot, save_figure
 
-    plt = _plt()
+    plt = pyplot()
     sets = list(result["hist"].items())
     fig, ax = plt.subplots(figsize=(max(8, 0.55 * len(labels) + 2), 4.5))
     width = 0.8 / len(sets)
@@ -200,5 +200,5 @@ def plot_histograms(result: dict, labels: list[str], path) -> None:
     ax.set_title("predicted action classes")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)

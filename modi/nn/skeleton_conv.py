@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .layers import blur_time
+from modi.nn.layers import blur_time
 
 BMM_MAX_COLUMNS = 128  # batch x output frames up to which im2col + bmm beats mkldnn's grouped conv (2-core CPU)
 

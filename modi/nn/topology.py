@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..hierarchy import Level
+from modi.motion.hierarchy import Level
 
 
 @dataclass

@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="session")
 def gl_ctx():
     """A standalone moderngl EGL context; the GL tests skip (with the reason) if none can be made."""
-    from modi.errors import RenderError
+    from explorer.render.errors import RenderError
 
     try:
         from explorer.render.context import create_offscreen_context
@@ -43,8 +43,9 @@ def headless(gl_ctx):
 @pytest.fixture(scope="session")
 def tiny_data(tmp_path_factory) -> Path:
     """A tiny prepared dataset (4 synthetic walks)."""
-    from modi.cli import main as modi_main
     from synth import walk_text
+
+    from modi.cli import main as modi_main
 
     root = tmp_path_factory.mktemp("explorer_ckpt")
     clips = root / "clips"
@@ -60,8 +61,8 @@ def tiny_data(tmp_path_factory) -> Path:
 def tiny_ckpt(tiny_data) -> Path:
     import torch
 
-    from modi.generator import ModelConfig
-    from modi.train import TrainConfig, Trainer
+    from modi.nn.generator import ModelConfig
+    from modi.train.gan import TrainConfig, Trainer
 
     root = tiny_data.parent
     torch.manual_seed(0)
@@ -80,8 +81,8 @@ def tiny_encoder(tiny_ckpt, tiny_data) -> Path:
     head starts at zero, so 2 steps are enough to make W+ differ from w̄ a little)."""
     import torch
 
-    from modi.encoder import EncoderConfig
-    from modi.train_encoder import EncoderTrainConfig, EncoderTrainer
+    from modi.nn.encoder import EncoderConfig
+    from modi.train.encoder import EncoderTrainConfig, EncoderTrainer
 
     torch.manual_seed(0)
     out = tiny_data.parent / "encoder_run"

@@ -7,8 +7,8 @@ import time
 
 import numpy as np
 import pytest
-
 from ctl_helpers import settle
+
 from explorer.controller import Controller
 from explorer.jobs import Session, make_worker
 from explorer.latents import crowd_layout, interpolate, latent_w
@@ -149,6 +149,46 @@ def test_controller_shows_the_newest_motion_while_a_slider_moves(ctl):
     assert ctl.motion.spec["psi"] == pytest.approx(0.95) and ctl.motion.joints.shape[0] == 16
 
 
+def test_the_status_line_says_what_is_shown(ctl, tiny_encoder, tmp_path):
+    """After an import the status says the reconstruction is shown; a map click, a seed or an
+    interpolation that replaces it says so once its motion is in; sliders (ψ, t) add no message."""
+    from modi.data.synthetic import walk_text
+
+    walk = tmp_path / "my walk.bvh"
+    walk.write_text(walk_text(n_frames=80, seed=3))
+    ctl.set_import_options(encoder=str(tiny_encoder))
+    ctl.import_bvh(walk)
+    settle(ctl)
+    assert ctl.status.startswith("showing the reconstruction of my walk.bvh [0-63]"), ctl.messages[-4:]
+    assert any(m.startswith("imported my walk.bvh") for m in ctl.messages[-4:])
+    m = ctl.map
+    i = int(np.argmax(m.nearest(m.coords, 2)[1][:, 1]))
+    ctl.click_map(m.coords[i], pick_radius=0.01)
+    assert "reconstruction" in ctl.status, "the old motion is still shown until the new one is in"
+    settle(ctl)
+    assert ctl.status == f"showing map sample {i} (cluster {int(m.labels[i])})"
+    ctl.set_psi(0.3)
+    settle(ctl)
+    assert ctl.status == f"showing map sample {i} (cluster {int(m.labels[i])})"
+    ctl.set_seed(5)
+    settle(ctl)
+    assert ctl.status == "showing seed 5"
+    ctl.set_endpoint("A", map_index=i)
+    ctl.use_imported("B")
+    ctl.set_view("interp")
+    settle(ctl)
+    assert ctl.status == (f"showing the lerp interpolation from A (map sample {i} (cluster {int(m.labels[i])})) "
+                          "to B (the reconstruction of my walk.bvh [0-63] (encoder))")
+    n = len(ctl.messages)
+    ctl.set_t(0.8)
+    settle(ctl)
+    assert len(ctl.messages) == n
+    ctl.set_view("single")
+    ctl.set_crowd(n=4)
+    settle(ctl)
+    assert ctl.status == "showing seed 5 in a crowd of 4"
+
+
 def test_crowd_layouts_jitter_and_time_offsets(ctl):
     for layout in ("grid", "circle", "random"):
         p = crowd_layout(40, layout, 1.5, seed=3)
@@ -221,7 +261,7 @@ def test_saved_and_loaded_state_renders_the_same_image(ctl, tmp_path, headless):
 
 
 def test_export_bvh_of_the_shown_motion(ctl, tmp_path):
-    from modi.bvh import read_bvh
+    from modi.io.bvh import read_bvh
 
     ctl.select_map_point(2)
     settle(ctl)

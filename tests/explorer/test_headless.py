@@ -22,13 +22,19 @@ def cli(*args, env=None, timeout=120):
                           text=True, cwd=REPO, timeout=timeout, env=e)
 
 
+def orange(img: np.ndarray) -> np.ndarray:
+    """Where the default orange character is (the sky, ground and grid are grey/blue)."""
+    r, b = img[..., 0].astype(int), img[..., 2].astype(int)
+    return (r - b > 60) & (r > 90)
+
+
 def character_pixels(img: np.ndarray) -> int:
-    """Pixels of the default orange character (the sky, ground and grid are grey/blue)."""
-    r, g, b = (img[..., i].astype(int) for i in range(3))
-    return int(((r - b > 60) & (r > 90)).sum())
+    return int(orange(img).sum())
 
 
 def test_screenshot_of_the_default_view(tiny_ckpt, tmp_path, need_egl):
+    """The default view (the camera follows, framing the character over its whole clip) shows it
+    large and whole: at least a third of the image tall, clear of every border."""
     from PIL import Image
 
     out = tmp_path / "shot.png"
@@ -37,6 +43,9 @@ def test_screenshot_of_the_default_view(tiny_ckpt, tmp_path, need_egl):
     img = np.asarray(Image.open(out).convert("RGB"))
     assert img.shape == (360, 640, 3)
     assert character_pixels(img) > 40, "a character is visible"
+    rows, cols = np.nonzero(orange(img))
+    assert rows.max() - rows.min() > 360 / 3, "the character fills much of the view"
+    assert rows.min() > 2 and rows.max() < 357 and cols.min() > 2 and cols.max() < 637, "and all of it is in view"
 
 
 def test_screenshot_of_a_state_and_a_video(tiny_ckpt, tmp_path, need_egl):
@@ -78,15 +87,14 @@ def test_missing_checkpoint_is_a_clear_error(tmp_path):
 
 
 def test_checkpoint_resolution_order(tmp_path, monkeypatch):
-    import explorer.options as app
-    from modi.errors import ModiError
+    from modi import ModiError, resolve_checkpoint
 
     ck = tmp_path / "m.safetensors"
     ck.write_bytes(b"x")
-    monkeypatch.setattr(app, "DEFAULT_CKPT", tmp_path / "default.safetensors")
+    missing_default = tmp_path / "default.safetensors"
     monkeypatch.delenv("MODI_CKPT", raising=False)
     with pytest.raises(ModiError, match="MODI_CKPT"):
-        app.resolve_checkpoint(None)
+        resolve_checkpoint(None, default=missing_default)
     monkeypatch.setenv("MODI_CKPT", str(ck))
-    assert app.resolve_checkpoint(None) == str(ck.resolve())
-    assert app.resolve_checkpoint(str(ck)) == str(ck.resolve())
+    assert resolve_checkpoint(None, default=missing_default) == ck.resolve()
+    assert resolve_checkpoint(str(ck), default=missing_default) == ck.resolve()

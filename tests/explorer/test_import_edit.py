@@ -5,17 +5,20 @@ from __future__ import annotations
 
 import shutil
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-
 from ctl_helpers import settle
+
 from explorer.controller import Controller
 from explorer.jobs import Session, make_worker
 from explorer.scene_build import build_scene
 from explorer.state import ExplorerState, decode_w, load_state
-from modi.synthetic import walk_text
+from modi.data.synthetic import walk_text
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def make_ctl(ckpt) -> Controller:
@@ -72,8 +75,8 @@ def test_version_1_state_files_still_load(tmp_path):
 
 
 def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
-    from modi.bvh import read_bvh
-    from modi.encoder import invert, load_encoder
+    from modi.io.bvh import read_bvh
+    from modi.nn.encoder import invert, load_encoder
 
     model = ctl.session.model
     ctl.encoder_path = str(tiny_encoder)
@@ -89,7 +92,7 @@ def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
     np.testing.assert_array_equal(wp, want)
     assert ctl.state.psi == 1.0 and np.array_equal(ctl.motion.w_plus[0], wp)
     # the fit readout: G(W+) against the window
-    from modi.inversion import pose_errors
+    from modi.apps.inversion import pose_errors
     fit = ctl.last_import.fit
     want_err = pose_errors(model.synthesize_raw(torch.as_tensor(wp)[None]), torch.as_tensor(raw)[None], model.skeleton)
     assert fit["pose_cm"] == pytest.approx(float(want_err["mpjpe_cm"][0]), rel=1e-6)
@@ -117,7 +120,7 @@ def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
     settle(ctl)
     assert ctl.motion.roles == ["main", "ghost original"]
     frame, _, _ = build_scene(ctl.state, ctl.motion, ctl.skeleton)
-    assert len(frame.joints) == 1 and frame.ghost.shape == (1, len(ctl.skeleton.names), 3)
+    assert len(frame.joints) == 1 and frame.overlay.shape == (1, len(ctl.skeleton.names), 3) and frame.ghost is None
     # the imported W+ as endpoint A of an interpolation and under a crowd
     ctl.use_imported("A")
     ctl.set_endpoint("B", seed=4)
@@ -283,8 +286,8 @@ def test_state_with_an_imported_clip_and_an_edit_renders_the_same(edit_ckpt, wal
 def test_direction_set_offers_the_calibrated_slot_range(tmp_path):
     """A direction whose metadata holds the calibrated edit_slots [lo, hi) is offered as the
     inclusive [lo, hi - 1]; one without (or with a malformed value) offers nothing."""
-    from modi.directions import Direction, save_directions
     from explorer.edits import load_direction_set
+    from modi.latent.directions import Direction, save_directions
 
     def direction(md):
         n = np.zeros(8, np.float32)
@@ -300,9 +303,9 @@ def test_direction_set_offers_the_calibrated_slot_range(tmp_path):
 
 def test_variant_directions_score_their_base_attribute_and_read_as_such(tmp_path):
     """'<attr>.grad' and '<attr>.ortho' score their base attribute and carry a short tag in the panel."""
-    from modi.directions import Direction, save_directions
     from explorer.edits import load_direction_set
     from explorer.widgets.edit import short_name
+    from modi.latent.directions import Direction, save_directions
 
     n = np.eye(8, dtype=np.float32)
     save_directions(tmp_path / "x.directions.safetensors", {
@@ -314,13 +317,42 @@ def test_variant_directions_score_their_base_attribute_and_read_as_such(tmp_path
     assert [short_name(k) for k in d.names] == ["R arm lift", "R arm lift (grad)", "hand height (orth)"]
 
 
+def test_each_direction_kind_names_itself_in_the_step_tooltip(tmp_path):
+    """The kind comes from the metadata modi.latent.analysis writes ('method', 'orthogonal_to'),
+    else from the name and shape; the slider's tooltip names it (not 'unit normal in W' for all)."""
+    from explorer.edits import load_direction_set
+    from explorer.widgets.edit import step_tooltip
+    from modi.latent.directions import Direction, save_directions
+
+    shipped = load_direction_set(REPO / "assets" / "default.directions.safetensors")
+    assert shipped.kinds["gradual_right_arm_lift"] == "svm"
+    assert shipped.kinds["gradual_right_arm_lift.grad"] == "gradient"
+    assert shipped.kinds["gradual_right_arm_lift.path"] == "path"
+    n, plus = np.eye(8, dtype=np.float32), np.ones((3, 8), np.float32)
+    save_directions(tmp_path / "x.directions.safetensors", {
+        "hand_height": Direction(n[0], 0.0, 0.9, 0.8, 10, attr="hand_height"),
+        "hand_height.ortho": Direction(n[1], 0.0, 0.9, 0.8, 10, attr="hand_height",
+                                       metadata={"method": "linear_svc", "orthogonal_to": ["root_speed"]}),
+        "root_speed.grad": Direction(n[2], 0.0, 0.9, 0.8, 10, attr="root_speed"),  # no metadata: by name
+        "root_speed.path": Direction(plus, 0.0, 0.9, 0.8, 10, attr="root_speed")})
+    d = load_direction_set(tmp_path / "x.directions.safetensors", latent_dim=8, n_latent=3)
+    assert d.kinds == {"hand_height": "svm", "hand_height.ortho": "ortho", "root_speed.grad": "gradient",
+                       "root_speed.path": "path"}
+    tips = {k: step_tooltip(k, 2.0) for k in ("svm", "gradient", "path", "ortho")}
+    assert "SVM normal in W" in tips["svm"] and "mean-gradient direction in W" in tips["gradient"]
+    assert "W+ path direction" in tips["path"] and "one vector per synthesis slot" in tips["path"]
+    assert "orthogonalised" in tips["ortho"] and "SVM normal in W" in tips["ortho"]
+    assert "in W" not in tips["path"].replace("in W+", "") and "optimised for" in tips["path"]
+    assert len(set(tips.values())) == 4
+
+
 def test_w_plus_directions_load_and_move_each_slot_by_its_own_vector(tmp_path):
     """A W+ ('.path') direction (L, D) loads beside W ones; steps add per-slot vectors on the chosen
     slots only, mixed with W directions; a file for other slot counts is refused by name."""
-    from modi.directions import Direction, save_directions
-    from modi.errors import ModiError
     from explorer.edits import apply_edit, edit_offset, load_direction_set
     from explorer.widgets.edit import short_name
+    from modi.errors import ModiError
+    from modi.latent.directions import Direction, save_directions
 
     L, D = 5, 8
     rng = np.random.default_rng(0)
@@ -347,10 +379,10 @@ def test_w_plus_directions_load_and_move_each_slot_by_its_own_vector(tmp_path):
 
 def test_response_curve_of_a_w_plus_direction_moves_each_slot_by_its_own_vector(tiny_ckpt, tmp_path):
     """The curve of a W+ direction scores G(base + α n[lo..hi]) on the chosen slots only."""
-    from modi.attributes import score
-    from modi.directions import Direction, save_directions
-    from modi.model import Model
     from explorer.edits import load_direction_set, response_curve, roles_for
+    from modi.latent.attributes import score_attributes
+    from modi.latent.directions import Direction, save_directions
+    from modi.model import Model
 
     model = Model.load(tiny_ckpt)
     L, D = model.n_latent, model.latent_dim
@@ -363,6 +395,6 @@ def test_response_curve_of_a_w_plus_direction_moves_each_slot_by_its_own_vector(
     w = np.repeat(base[None], 5, 0)
     w[:, 1:3] += np.linspace(-3.0, 3.0, 5)[:, None, None] * plus[None, 1:3]
     mb = model.synthesize(torch.as_tensor(w))
-    expect = score("hand_height", mb.joints, roles_for(model.skeleton.names), contacts=mb.contacts)
+    expect = score_attributes("hand_height", mb.joints, roles_for(model.skeleton.names), contacts=mb.contacts)
     np.testing.assert_allclose(cv["scores"], expect, rtol=1e-5, atol=1e-6)
     assert cv["slots"] == [1, 2] and np.ptp(cv["scores"]) > 0

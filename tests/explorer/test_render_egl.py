@@ -21,10 +21,10 @@ from scipy import ndimage
 
 from explorer.render import synthetic as S
 from explorer.render.camera import OrbitCamera
+from explorer.render.errors import RenderError
 from explorer.render.mannequin import build_mannequin
 from explorer.render.scene import SceneFrame
 from explorer.render.skeleton_pose import BoneLayout, bone_frames, rigid_inverse, skinning_matrices
-from modi.errors import RenderError
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden"
 FAILURES = Path(__file__).resolve().parent / "_failures"
@@ -190,6 +190,57 @@ def test_ghost_selection_and_trail_render(headless):
     extra = headless.render(scene(WALK[20], ghost=WALK[28], selected=0, trail=WALK[:21, 0][None]), cam, (W, H))
     assert diff_mask(extra, base).sum() > 1000
     assert headless.scene.last_stats["ghosts"] == 1
+
+
+def cyan_pixels(img: np.ndarray) -> int:
+    """Pixels of the overlay colour (Look.overlay, lit): the sky, ground, palette and ghosts have none."""
+    r, g, b = (img[..., i].astype(int) for i in range(3))
+    return int(((r < 90) & (g > 140) & (b > 160)).sum())
+
+
+@pytest.mark.gl
+def test_an_overlaid_original_stays_visible_over_a_skinned_character(no_shadows):
+    """The same pose as a semi-transparent ghost all but vanishes inside the mannequin (106 pixels
+    change); as the overlay it is drawn on top in cyan (1127 cyan pixels at 480x270)."""
+    pose = WALK[20]
+    cam = front_camera(target=np.array([pose[0, 0], 0.9, pose[0, 2]]))
+    base = no_shadows.render(scene(pose, "skinned"), cam, (W, H))
+    ghost = no_shadows.render(scene(pose, "skinned", ghost=pose), cam, (W, H))
+    over = no_shadows.render(scene(pose, "skinned", overlay=pose), cam, (W, H))
+    assert no_shadows.scene.last_stats["overlays"] == 1 and no_shadows.scene.last_stats["ghosts"] == 0
+    assert cyan_pixels(base) == cyan_pixels(ghost) == 0 and diff_mask(ghost, base, 24).sum() < 300
+    assert cyan_pixels(over) > 800
+    assert cyan_pixels(no_shadows.render(scene(pose, "stick", overlay=pose), cam, (W, H))) > 800
+
+
+@pytest.mark.gl
+def test_no_pass_leaves_a_gl_error(gl_ctx):
+    """Every program and level of detail, on a fresh renderer (its vertex arrays are built here).
+    Vertex arrays give a program only the attributes it has: moderngl's skip_errors would map a
+    missing one to location -1 (gl_InstanceID's) and raise GL_INVALID_VALUE."""
+    from explorer.render.batches import program_layout
+    from explorer.render.headless import HeadlessRenderer
+
+    r = HeadlessRenderer(gl_ctx)
+    try:
+        _ = gl_ctx.error  # whatever earlier tests left
+        shadow = r.scene.programs["stick_shadow"]
+        buf = gl_ctx.buffer(reserve=64)
+        assert program_layout(shadow, buf, "3f 3f 1i", "in_position", "in_normal", "in_part") == (
+            buf, "3f 3x4 1i", "in_position", "in_part")
+        assert program_layout(shadow, buf, "1f/i", "in_flags") is None
+        buf.release()
+        for style in ("stick", "skinned"):
+            one = scene(WALK[20], style, ghost=WALK[28], overlay=WALK[24], trail=WALK[:21, 0][None],
+                        contacts=[[1, 0]], foot_joints=S.FOOT_JOINTS, selected=0)
+            crowd = scene(S.crowd_frames(WALK, 30, 5), style)
+            for frame, cam in ((one, front_camera()), (one, front_camera(distance=30.0)),
+                               (crowd, front_camera(distance=20.0))):
+                r.render(frame, cam, (W, H))
+                assert gl_ctx.error == "GL_NO_ERROR", (style, r.scene.last_stats)
+        assert r.scene.last_stats["shadow_proxy"], "the big skinned crowd drew its stick-proxy shadows too"
+    finally:
+        r.release()
 
 
 @pytest.mark.gl

@@ -78,6 +78,29 @@ def test_window_click_drag_screenshot(tiny_ckpt, tmp_path, xvfb_display):
     assert frac < 1e-3, f"window and headless differ by up to {diff.max()} in {frac:.2%} of pixels"
 
 
+def test_window_run_leaves_no_gl_error(tiny_ckpt, tmp_path, xvfb_display):
+    """Every start used to print 'the scene pass left GL_INVALID_VALUE': the depth pass's vertex
+    arrays asked for attributes its program does not have. A run through stick and skinned figures,
+    one character and a crowd, prints no such note."""
+    st = ExplorerState()
+    st.map.n, st.map.method, st.map.k = 64, "pca", 4
+    save_state(st, tmp_path / "start.json")
+    script = [{"wait": "motion", "timeout": 60}, {"frames": 3},
+              {"ctl": "set_style", "kwargs": {"shape": "skinned"}}, {"frames": 3},
+              {"ctl": "set_crowd", "kwargs": {"n": 9}}, {"wait": "motion", "timeout": 60}, {"frames": 3},
+              {"ctl": "set_style", "kwargs": {"shape": "stick"}}, {"frames": 3}]
+    (tmp_path / "script.json").write_text(json.dumps(script))
+    env = dict(os.environ, DISPLAY=xvfb_display, MODI_EXPLORER_CACHE=str(tmp_path / "cache"))
+    res = subprocess.run([sys.executable, "-m", "explorer.app", "--ckpt", str(tiny_ckpt), "--state",
+                          str(tmp_path / "start.json"), "--size", "800x480", "--test-script",
+                          str(tmp_path / "script.json"), "--test-report", str(tmp_path / "report.json")],
+                         capture_output=True, text=True, cwd=REPO, timeout=180, env=env)
+    assert res.returncode == 0, res.stderr[-3000:]
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["errors"] == [] and len(rep["roles"]) == 9, rep
+    assert "GL_" not in res.stderr, res.stderr[-2000:]
+
+
 def test_window_drop_a_bvh_and_edit(tiny_ckpt, tiny_encoder, tmp_path, xvfb_display):
     """Drop a BVH onto the window (the glfw drop callback), see it beside its reconstruction, drop
     a foreign one (error popup naming the joints), compute directions and edit in the Edit panel."""
@@ -85,7 +108,7 @@ def test_window_drop_a_bvh_and_edit(tiny_ckpt, tiny_encoder, tmp_path, xvfb_disp
 
     from PIL import Image
 
-    from modi.synthetic import walk_text
+    from modi.data.synthetic import walk_text
 
     ckpt = shutil.copy(tiny_ckpt, tmp_path / "tiny.safetensors")  # its directions are written beside it
     walk, foreign, walk2 = tmp_path / "walk.bvh", tmp_path / "foreign.bvh", tmp_path / "walk2.bvh"

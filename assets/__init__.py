@@ -1,0 +1,1 @@
+"""The shipped weights and caches (package data ``modi.assets``; read through :mod:`modi.io.assets`)."""

@@ -1,0 +1,134 @@
+"""Foot-contact clean-up (paper §4.1): pin each foot where its predicted contact is on, blending in
+and out of the pinned position, and solve a two-bone IK on the leg so the ankle reaches it.
+
+The foot keeps its global orientation; the hip and knee rotations change; the root is untouched.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from modi.motion.kinematics import forward_kinematics
+from modi.motion.representation import Clip
+from modi.motion.rotations import matrix_to_quat, quat_continuity
+from modi.motion.skeleton import Skeleton
+
+
+def _unit(v: np.ndarray, eps: float = 1e-9) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Minimal rotation matrices (..., 3, 3) taking directions a (..., 3) to b (..., 3)."""
+    a, b = _unit(a), _unit(b)
+    v = np.cross(a, b)
+    c = np.sum(a * b, axis=-1)[..., None, None]
+    vx = np.zeros(a.shape[:-1] + (3, 3))
+    vx[..., 0, 1], vx[..., 0, 2], vx[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    vx[..., 1, 0], vx[..., 2, 0], vx[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    eye = np.broadcast_to(np.eye(3), vx.shape)
+    r = eye + vx + vx @ vx / np.maximum(1.0 + c, 1e-9)
+    # Opposite vectors: rotate 180 degrees about any perpendicular axis.
+    opposite = (c[..., 0, 0] < -1.0 + 1e-9)
+    if np.any(opposite):
+        perp = _unit(np.cross(a[opposite], np.array([1.0, 0.0, 0.0])))
+        bad = np.linalg.norm(perp, axis=-1) < 0.5
+        perp[bad] = _unit(np.cross(a[opposite][bad], np.array([0.0, 0.0, 1.0])))
+        r[opposite] = 2 * perp[..., :, None] * perp[..., None, :] - np.eye(3)
+    return r
+
+
+def contact_targets(foot: np.ndarray, contact: np.ndarray, blend: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Pinned positions and blend weights for one foot: foot (T, 3), contact (T,) bool.
+
+    Each contact run is pinned at its mean position; weights ramp smoothly over ``blend`` frames
+    before and after the run. Returns targets (T, 3) and weights (T,) in [0, 1].
+    """
+    t = len(contact)
+    target = foot.copy()
+    weight = np.zeros(t)
+    runs, start = [], None
+    for i, on in enumerate(list(contact) + [False]):
+        if on and start is None:
+            start = i
+        elif not on and start is not None:
+            runs.append((start, i))
+            start = None
+    for a, b in runs:
+        pin = foot[a:b].mean(axis=0)
+        lo, hi = max(0, a - blend), min(t, b + blend)
+        for i in range(lo, hi):
+            if a <= i < b:
+                w = 1.0
+            else:
+                dist = a - i if i < a else i - b + 1
+                x = 1.0 - dist / (blend + 1)
+                w = x * x * (3 - 2 * x)
+            if w >= weight[i]:
+                weight[i] = w
+                target[i] = pin
+    return target, weight
+
+
+def two_bone_ik(glob_rot: np.ndarray, pos: np.ndarray, chain: tuple[int, int, int], target: np.ndarray) -> None:
+    """Rotate hip and knee (global rotations, in place) so the ankle reaches ``target`` (T, 3).
+
+    glob_rot (T, J, 3, 3), pos (T, J, 3); chain = (hip, knee, ankle) joint indices.
+    """
+    a, b, c = (pos[:, j] for j in chain)
+    l1 = np.linalg.norm(b - a, axis=-1)
+    l2 = np.linalg.norm(c - b, axis=-1)
+    to_t = target - a
+    d = np.clip(np.linalg.norm(to_t, axis=-1), np.abs(l1 - l2) + 1e-4, l1 + l2 - 1e-4)
+    u = _unit(to_t)
+    bend = (b - a) - np.sum((b - a) * u, axis=-1, keepdims=True) * u
+    fallback = (b - a) - np.sum((b - a) * _unit(c - a), axis=-1, keepdims=True) * _unit(c - a)
+    small = np.linalg.norm(bend, axis=-1) < 1e-6
+    bend[small] = fallback[small]
+    v = _unit(bend)
+    x = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
+    h = np.sqrt(np.maximum(l1 ** 2 - x ** 2, 0.0))
+    knee = a + x[:, None] * u + h[:, None] * v
+    ankle = a + d[:, None] * u
+    r_hip = rotation_between(b - a, knee - a)
+    r_knee = rotation_between(np.einsum("tij,tj->ti", r_hip, c - b), ankle - knee)
+    hip, kn, _ = chain
+    glob_rot[:, hip] = r_hip @ glob_rot[:, hip]
+    glob_rot[:, kn] = r_knee @ r_hip @ glob_rot[:, kn]
+
+
+def clean_feet(clip: Clip, skeleton: Skeleton, blend: int = 4, threshold: float = 0.5) -> Clip:
+    """A copy of ``clip`` whose feet stay planted while their contact is on (IK on both legs)."""
+    quats = torch.as_tensor(clip.quats, dtype=torch.float64)
+    offsets = torch.as_tensor(skeleton.offsets, dtype=torch.float64)
+    root = torch.as_tensor(clip.root_pos, dtype=torch.float64)
+    pos, glob = forward_kinematics(quats, offsets, root, skeleton.parents)
+    pos, glob = pos.numpy(), glob.numpy().copy()
+    original = glob.copy()
+    par = skeleton.parents
+    for side, ankle in enumerate(skeleton.feet):
+        knee = int(par[ankle])
+        hip = int(par[knee])
+        if hip < 0:
+            continue
+        target, weight = contact_targets(pos[:, ankle], clip.contacts[:, side] > threshold, blend)
+        goal = pos[:, ankle] + weight[:, None] * (target - pos[:, ankle])
+        two_bone_ik(glob, pos, (hip, knee, ankle), goal)
+        glob[:, ankle] = original[:, ankle]  # the foot keeps its global orientation
+    local = glob.copy()
+    local[:, 1:] = np.swapaxes(glob[:, par[1:]], -1, -2) @ glob[:, 1:]
+    new_q = quat_continuity(matrix_to_quat(local), axis=0)
+    return Clip(new_q, clip.root_pos.copy(), clip.contacts.copy(), clip.fps)
+
+
+def clean_batch(model, batch):
+    """Apply :func:`clean_feet` to every motion of a ``MotionBatch``; returns a new MotionBatch."""
+    from modi.model import MotionBatch
+
+    clips = [clean_feet(model.clip(batch, i), model.skeleton) for i in range(len(batch))]
+    quats = np.stack([c.quats for c in clips])
+    from modi.motion.representation import clip_fk
+
+    joints = clip_fk(torch.as_tensor(quats), torch.as_tensor(batch.root), model.skeleton).numpy()
+    return MotionBatch(batch.raw, quats, batch.root, batch.contacts,
+                       (joints * model.skeleton.unit_to_metre).astype(np.float32))

@@ -1,0 +1,6 @@
+"""``python -m modi.cli`` (what ``torchrun ... -m modi.cli train`` runs)."""
+import sys
+
+from modi.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""Training data: windowed dataset files from BVH sources, and a synthetic walk."""

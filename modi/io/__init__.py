@@ -1,0 +1,1 @@
+"""Files: BVH, safetensors checkpoints, atomic writes, shipped assets, figures."""

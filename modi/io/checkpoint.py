@@ -1,0 +1,115 @@
+"""Self-contained checkpoints: one safetensors file (no pickled code) whose header metadata holds
+the config, skeleton, normalisation statistics and training state as JSON."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from modi.errors import CheckpointError
+from modi.io.atomic import atomic_path
+
+FORMAT = "modi-checkpoint/1"
+
+
+def save_checkpoint(path, tensors: dict[str, torch.Tensor], meta: dict) -> None:
+    """Write atomically (temp file in the same folder + rename)."""
+    flat = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
+    with atomic_path(path) as tmp:
+        save_file(flat, str(tmp), metadata={"format": FORMAT, "meta": json.dumps(meta)})
+
+
+def load_checkpoint(path, device: str | torch.device = "cpu") -> tuple[dict[str, torch.Tensor], dict]:
+    """-> (tensors, meta). Raises CheckpointError naming the file for anything unreadable."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        from safetensors import safe_open
+
+        with safe_open(str(path), framework="pt") as fh:
+            header = fh.metadata() or {}
+        tensors = load_file(str(path), device=str(device))
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{path}: not a readable checkpoint (truncated or not safetensors): {exc}") from exc
+    if header.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a MoDi checkpoint (format {header.get('format')!r})")
+    try:
+        meta = json.loads(header["meta"])
+    except (KeyError, ValueError) as exc:
+        raise CheckpointError(f"{path}: checkpoint metadata is damaged: {exc}") from exc
+    return tensors, meta
+
+
+def prefixed(state: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    return {f"{prefix}.{k}": v for k, v in state.items()}
+
+
+def unprefixed(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    p = prefix + "."
+    return {k[len(p):]: v for k, v in tensors.items() if k.startswith(p)}
+
+
+def file_hash(path, n_bytes: int = 1 << 20) -> str:
+    """Short content hash (size + first/last MiB) identifying a checkpoint for caches."""
+    path = Path(path)
+    h = hashlib.sha1(str(path.stat().st_size).encode())
+    with open(path, "rb") as fh:
+        h.update(fh.read(n_bytes))
+        if path.stat().st_size > n_bytes:
+            fh.seek(-n_bytes, os.SEEK_END)
+            h.update(fh.read(n_bytes))
+    return h.hexdigest()[:16]
+
+
+def optimizer_to_flat(opt: torch.optim.Optimizer, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:
+    """Optimizer state -> (tensors, JSON-able rest)."""
+    sd = opt.state_dict()
+    tensors, scalars = {}, {}
+    for pid, st in sd["state"].items():
+        for k, v in st.items():
+            if isinstance(v, torch.Tensor):
+                tensors[f"{prefix}.{pid}.{k}"] = v
+            else:
+                scalars[f"{pid}.{k}"] = v
+    return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
+
+
+def optimizer_from_flat(opt: torch.optim.Optimizer, tensors: dict, info: dict, prefix: str) -> None:
+    state: dict = {}
+    p = prefix + "."
+    for key, v in tensors.items():
+        if key.startswith(p):
+            pid, name = key[len(p):].split(".", 1)
+            state.setdefault(int(pid), {})[name] = v
+    for key, v in info.get("scalars", {}).items():
+        pid, name = key.split(".", 1)
+        state.setdefault(int(pid), {})[name] = v
+    opt.load_state_dict({"state": state, "param_groups": info["param_groups"]})
+
+
+def export_generator(src, dst, half: bool = True, extra_meta: dict | None = None) -> dict:
+    """Write a small inference checkpoint: EMA generator weights (fp16 by default), w̄ and the
+    config/skeleton/statistics metadata; training state (D, optimisers, RNG) is dropped.
+    An encoder file (``enc.*`` weights) is copied whole, in half precision when ``half``."""
+    tensors, meta = load_checkpoint(src)
+    if any(k.startswith("enc.") for k in tensors):
+        keep, out_meta = dict(tensors), dict(meta)
+    else:
+        keep = {k: v for k, v in tensors.items() if k.startswith("g_ema.") or k == "w_avg"}
+        if not keep:
+            raise CheckpointError(f"{src}: holds neither generator (g_ema) nor encoder (enc) weights")
+        out_meta = {k: meta[k] for k in ("config", "skeleton", "normalizer", "iteration", "elapsed_s", "data",
+                                         "n_latent", "train") if k in meta}
+    if half:
+        keep = {k: (v.half() if v.is_floating_point() and k != "w_avg" else v) for k, v in keep.items()}
+    out_meta["exported_from"] = str(src)
+    out_meta["precision"] = "float16" if half else "float32"
+    out_meta.update(extra_meta or {})
+    save_checkpoint(dst, keep, out_meta)
+    return out_meta

@@ -1,0 +1,1 @@
+"""Skeletons, rotations, kinematics and MoDi's motion representation (pure math, no I/O)."""

@@ -1,0 +1,1 @@
+"""GLSL sources (package data ``explorer.shaders``; read through :mod:`explorer.render.programs`)."""
