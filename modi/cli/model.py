@@ -1,6 +1,7 @@
 """Subcommands that need a model: train, generate, bench (registered into ``modi``)."""
 from __future__ import annotations
 
+import argparse
 import json
 
 from modi.cli.options import (
@@ -126,6 +127,9 @@ def register(sub) -> None:
     adv.add_argument("--output-blur", type=float_in(0.0), default=None, metavar="SIGMA",
                      help="fixed Gaussian low-pass in time on G's output, σ in frames; not in the paper "
                           "(default: 0, none)")
+    adv.add_argument("--mirror", action=argparse.BooleanOptionalAction, default=None,
+                     help="also train on every window's left/right mirror image (default: on for a new run; a "
+                          "continued run keeps its setting unless this is given)")
     adv.add_argument("--arch", choices=["skeleton", "non-skeleton"], default="skeleton",
                      help="ablation: non-skeleton uses plain 2-D convs on the entity x time grid")
     adv.add_argument("--scaler", choices=["conv", "pool"], default="conv",

@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import json
 import signal
+import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -19,7 +20,7 @@ import torch
 from tqdm import tqdm
 
 from modi.data.dataset import Dataset, load_dataset
-from modi.errors import CheckpointError
+from modi.errors import CheckpointError, SkeletonError
 from modi.io.checkpoint import (
     load_checkpoint,
     optimizer_from_flat,
@@ -29,6 +30,8 @@ from modi.io.checkpoint import (
     unprefixed,
 )
 from modi.model import Model, generator_settings, topology_for
+from modi.motion.mirror import mirror_representation
+from modi.motion.normalization import Normalizer
 from modi.motion.representation import clip_to_bvh
 from modi.nn.discriminator import Discriminator
 from modi.nn.generator import Generator, ModelConfig
@@ -70,14 +73,16 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     minutes: float | None = None   # stop (and checkpoint) after this wall time
+    mirror: bool = True            # train on every window and its left/right mirror image
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
-        return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
+        """A saved config; runs saved before mirroring existed trained without it, and keep so."""
+        return cls(**{"mirror": False, **{k: v for k, v in d.items() if k in cls.__dataclass_fields__}})
 
 
 RESUME_OVERRIDABLE = ("foot_weight", "foot_start", "foot_ramp", "d_contacts", "g_lr", "d_lr", "ckpt_every",
-                      "sample_every", "log_every")
+                      "sample_every", "log_every", "mirror")
 MODEL_OVERRIDABLE = ("output_blur",)  # ModelConfig settings a resume may change (no weights depend on them)
 
 
@@ -106,6 +111,17 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
+
+
+def training_windows(ds: Dataset, mirror: bool) -> tuple[np.ndarray, str]:
+    """(raw train windows (N, E, 4, T) followed by their mirror images when ``mirror``, why not
+    mirrored: '' or the reason the skeleton cannot be mirrored)."""
+    if not mirror:
+        return ds.train, ""
+    try:
+        return np.concatenate([ds.train, mirror_representation(ds.train, ds.skeleton)]), ""
+    except SkeletonError as exc:
+        return ds.train, str(exc)
 
 
 class Trainer:
@@ -146,8 +162,17 @@ class Trainer:
         self.device = resolve_device(self.tcfg.device)
         self.dist = Distributed(self.device)
         self.skeleton = ds.skeleton
-        self.normalizer = ds.normalizer if saved_norm is None else saved_norm
-        self.data = torch.as_tensor(self.normalizer.normalize(ds.train)).float().to(self.device)
+        train, why = training_windows(ds, self.tcfg.mirror)
+        if why and self.dist.main:
+            print(f"note: training without left/right mirroring: {why}", file=sys.stderr)
+        if why:
+            self.tcfg = replace(self.tcfg, mirror=False)
+        # a new run normalises with the statistics of what it trains on; a continued one keeps its own
+        if saved_norm is not None:
+            self.normalizer = saved_norm
+        else:
+            self.normalizer = Normalizer.fit(train, ds.skeleton.num_joints) if self.tcfg.mirror else ds.normalizer
+        self.data = torch.as_tensor(self.normalizer.normalize(train)).float().to(self.device)
         self.data_path = "<in-memory>" if isinstance(data_path, Dataset) else str(data_path)
         top = topology_for(self.mcfg, self.skeleton)
         torch.manual_seed(self.tcfg.seed)

@@ -8,7 +8,7 @@ import pytest
 import torch
 from synth import BANDAI_PARENTS, SMALL, small_trainer, walk_dataset, walk_text
 
-from modi.data.dataset import prepare_dataset
+from modi.data.dataset import load_dataset, prepare_dataset
 from modi.errors import CheckpointError
 from modi.model import Model, topology_for
 from modi.motion.hierarchy import build_hierarchy
@@ -314,3 +314,28 @@ def test_output_blur_low_passes_the_motion_without_new_weights(tiny_dataset, tmp
     resumed.save()
     export_generator(tmp_path / "run" / "checkpoint.safetensors", tmp_path / "g.safetensors")
     assert Model.load(tmp_path / "g.safetensors").G.cfg.output_blur == 1.5
+
+
+def test_training_sees_each_window_and_its_mirror_image(tiny_dataset, tmp_path):
+    from modi.motion.mirror import mirror_representation
+
+    ds = load_dataset(tiny_dataset)
+    tr = small_trainer(tiny_dataset, tmp_path / "run", iters=1)
+    assert tr.tcfg.mirror and len(tr.data) == 2 * len(ds.train)
+    expect = tr.normalizer.normalize(mirror_representation(ds.train, ds.skeleton))
+    np.testing.assert_allclose(tr.data[len(ds.train):].numpy(), expect, atol=1e-5)
+    plain = small_trainer(tiny_dataset, tmp_path / "plain", iters=1, mirror=False)
+    assert len(plain.data) == len(ds.train)
+    np.testing.assert_array_equal(plain.normalizer.mean, ds.normalizer.mean)  # the dataset's own statistics
+
+
+def test_runs_saved_before_mirroring_resume_without_it_unless_asked(tiny_dataset, tmp_path):
+    from modi.cli import main
+
+    assert TrainConfig.from_dict({"batch": 4}).mirror is False  # a config saved before the option
+    run = tmp_path / "run"
+    assert main(["train", "--data", str(tiny_dataset), "--out", str(run), "--iters", "1", "--device", "cpu",
+                 "--no-mirror", "--quiet"]) == 0
+    assert Trainer(str(tiny_dataset), str(run), resume=True, progress=False).tcfg.mirror is False
+    again = Trainer(str(tiny_dataset), str(run), resume=True, progress=False, overrides={"mirror": True})
+    assert again.tcfg.mirror and len(again.data) == 2 * len(load_dataset(tiny_dataset).train)
