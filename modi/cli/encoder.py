@@ -100,9 +100,10 @@ def cmd_train_encoder(args) -> int:
                               device=args.device, ckpt_every=args.ckpt_every, eval_every=args.eval_every,
                               sample_every=args.sample_every, log_every=args.log_every)
     from modi.io.assets import resolve_checkpoint
+    from modi.train.runs import run_path
 
-    tr = EncoderTrainer(str(resolve_checkpoint(args.ckpt)), data_path(args.data), args.out, ecfg, tcfg, resume=args.resume,
-                        progress=not args.quiet, init=args.init)
+    tr = EncoderTrainer(str(resolve_checkpoint(args.ckpt)), data_path(args.data), run_path(args.out), ecfg, tcfg,
+                        resume=args.resume, progress=not args.quiet, init=args.init)
     n = sum(p.numel() for p in tr.enc.parameters()) / 1e6
     print(f"training the encoder on {tr.device}: {len(tr.train)} train windows, {n:.2f} M params, mask "
           f"{tr.ecfg.mask}{f' ({tr.ecfg.unmasked:.0%} of windows whole)' if tr.ecfg.unmasked else ''}, generator {tr.model.path} (hash {tr.model.hash}), from iteration {tr.iteration}")
@@ -181,7 +182,8 @@ def register(sub) -> None:
                        description="Train an encoder into W+ for the generator --ckpt on the dataset's train "
                                    "split. The run folder holds checkpoint.safetensors (exact resume), "
                                    "encoder.safetensors, log.jsonl and samples/.")
-    p.add_argument("--out", required=True, metavar="RUN", help="run folder")
+    p.add_argument("--out", required=True, metavar="RUN",
+                   help="run folder; a bare name is a run in $MODI_RUNS (default ~/.cache/modi/runs)")
     add_ckpt(p, "generator the encoder inverts")
     add_data(p, "the generator's dataset file")
     p.add_argument("--minutes", type=float_in(0.0), default=30.0,

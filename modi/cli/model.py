@@ -21,6 +21,7 @@ from modi.cli.options import (
     positive_int,
     set_threads,
 )
+from modi.train.runs import describe_resume, run_path
 
 MAX_GENERATE = 10_000
 SHEET_PAGE = 16
@@ -40,8 +41,11 @@ def cmd_train(args) -> int:
                        minutes=args.minutes, **given)
     given.update({k: getattr(args, k) for k in MODEL_OVERRIDABLE if getattr(args, k) is not None})
     continued = args.resume or args.init_gen
-    trainer = Trainer(data_path(args.data), args.out, mcfg, tcfg, resume=args.resume, progress=not args.quiet,
+    out = run_path(args.out)
+    trainer = Trainer(data_path(args.data), out, mcfg, tcfg, resume=args.resume, progress=not args.quiet,
                       overrides=given if continued else None, init_gen=args.init_gen, d_warmup=args.d_warmup)
+    if trainer.dist.main and args.resume:
+        print(describe_resume(out, trainer.resumed_meta))
     if trainer.dist.main and continued and given:
         print(f"{'resumed' if args.resume else 'started'} with changed settings: "
               + ", ".join(f"{k}={v}" for k, v in given.items()))
@@ -97,7 +101,8 @@ def register(sub) -> None:
                                    "(exact resume), log.jsonl, losses.png and samples/. Under torchrun every rank "
                                    "trains a shard of each batch and rank 0 writes.")
     add_data(p)
-    p.add_argument("--out", required=True, metavar="RUN", help="run folder")
+    p.add_argument("--out", required=True, metavar="RUN",
+                   help="run folder; a bare name is a run in $MODI_RUNS (default ~/.cache/modi/runs)")
     p.add_argument("--resume", action="store_true", help="continue exactly from RUN/checkpoint.safetensors")
     p.add_argument("--init-gen", default=None, metavar="CKPT",
                    help="start a new run from CKPT's generator (an export or a run's checkpoint) with its settings "

@@ -90,7 +90,7 @@ def fit_direction(latents, scores, ratio: float = 0.2, val_fraction: float = 0.3
     back into the offset, so n̂ and offset are in latent coordinates.
     """
     w, s, split = _extreme_split(latents, scores, ratio, val_fraction, seed)
-    tr, va, y_tr, y_va = split["train"], split["val"], split["y_train"], split["y_val"]
+    tr, y_tr = split["train"], split["y_train"]
     coef, icpt = _fit_linear(w[tr], y_tr, method, c)
     norm = np.linalg.norm(coef)
     if not norm > 0:

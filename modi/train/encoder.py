@@ -36,6 +36,7 @@ from modi.nn.encoder import (
     save_encoder,
 )
 from modi.train.gan import resolve_device
+from modi.train.runs import missing_run_error
 
 
 def init_from(enc: torch.nn.Module, path, model) -> dict:
@@ -94,7 +95,7 @@ class EncoderTrainer:
         state = None
         if resume:
             if not ckpt.exists():
-                raise CheckpointError(f"{ckpt}: nothing to resume (no checkpoint in {out_dir})")
+                raise missing_run_error(self.out)
             state = read_encoder_file(ckpt, "cpu")
             meta = state[1]
             enc_cfg = EncoderConfig.from_dict(meta["encoder"])

@@ -45,6 +45,7 @@ from modi.nn.losses import (
     soft_contacts,
 )
 from modi.train.distributed import Distributed
+from modi.train.runs import missing_run_error
 
 
 @dataclass
@@ -135,15 +136,17 @@ class Trainer:
         self.progress = progress
         ckpt = self.out / "checkpoint.safetensors"
         resume_state = start = None
+        self.resumed_meta: dict = {}  # the checkpoint's metadata on a resume
         saved_norm = None  # the statistics a generator from a file was trained with: its output space
         if resume and init_gen:
             raise CheckpointError("--init-gen starts a new run from a generator; it cannot be combined with --resume")
         ds = data_path if isinstance(data_path, Dataset) else load_dataset(data_path)
         if resume:
             if not ckpt.exists():
-                raise CheckpointError(f"{ckpt}: nothing to resume (no checkpoint in {out_dir})")
+                raise missing_run_error(self.out)
             resume_state = load_checkpoint(ckpt)
             meta = resume_state[1]
+            self.resumed_meta = meta
             saved_cfg, theirs, saved_norm = generator_settings(meta, ckpt)
             if theirs.signature() != ds.skeleton.signature():
                 raise CheckpointError(f"{ckpt}: checkpoint was trained on another skeleton than {data_path}")
