@@ -20,6 +20,7 @@ from pathlib import Path
 from modi import ModiError, resolve_checkpoint
 
 from .options import check_outputs, limit_threads, parse_size
+from .params import VIDEO_FRAMES
 
 
 class App:
@@ -186,7 +187,7 @@ class App:
             return
         self.ui.paths["import"] = bvh[0]
         self.ui.header_open["Imported BVH"] = True
-        self.ctl.import_bvh(bvh[0])
+        self.ctl.imports.import_bvh(bvh[0])
 
     def _panels(self, lay: dict) -> None:
         imgui = self.imgui
@@ -345,7 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--headless", action="store_true", help="render offscreen (EGL) instead of opening a window")
     p.add_argument("--screenshot", help="headless: write the 3D view as PNG")
     p.add_argument("--video", help="headless: record an mp4 (even sizes)")
-    p.add_argument("--frames", type=int, default=64, help="headless video: number of frames (default 64)")
+    p.add_argument("--frames", type=int, default=VIDEO_FRAMES.default,
+                   help=f"headless video: number of frames (default {VIDEO_FRAMES.default})")
     p.add_argument("--test-script", help=argparse.SUPPRESS)
     p.add_argument("--test-report", help=argparse.SUPPRESS)
     return p

@@ -3,23 +3,36 @@
 Widgets, keyboard shortcuts, test scripts and the headless CLI all call these methods; ``update(dt)``
 (once per UI frame) collects worker results, advances playback and submits a new motion request
 whenever the motion-relevant part of the state changed.  Pure logic: no GL, no window.
-Camera, file, BVH-import and edit intents live in ``intents.py`` (mixed in).
+Camera, file, BVH-import and edit intents are objects of their own: ``ctl.camera``, ``ctl.files``,
+``ctl.imports``, ``ctl.edits`` (see ``intents.py``).
 """
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from modi import ModiError
 
 from . import mapgeo
-from .intents import CameraIntents, EditIntents, FileIntents, ImportIntents
-from .latents import MotionResult, motion_spec
+from . import params as P
+from .camera_intents import CameraIntents
+from .edit_intents import EditIntents
+from .file_intents import FileIntents
+from .import_intents import ImportIntents
+from .latents import motion_spec
+from .requests import LoadRequest, MapRequest, ModelInfo, MotionRequest, MotionResult
 from .scene_build import FPS, Skeleton
 from .state import ExplorerState, Latent, StateError, encode_w, validate
+from .worker import Worker
+
+if TYPE_CHECKING:
+    from modi import MapData
+
+N_LATENT = 14  # W+ slots assumed before a checkpoint is in
 
 
 def describe_latent(lat: Latent | None, imported=None) -> str:
@@ -49,33 +62,37 @@ def describe_shown(state: ExplorerState) -> str:
     return what
 
 
-class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
-    def __init__(self, state: ExplorerState | None = None, worker=None, want_map: bool = True):
+class Controller:
+    """Every intent and the frame update (see the module docstring); camera, file, import and edit
+    intents are ``camera``, ``files``, ``imports`` and ``edits``."""
+
+    def __init__(self, state: ExplorerState | None = None, worker: Worker | None = None, want_map: bool = True):
         self.state = state or ExplorerState()
         self.worker = worker
-        self.want_map = want_map
-        self.model_info = None
+        self.want_map = want_map  # False headless: no map, no response curves
+        self.model_info: ModelInfo | None = None
         self.skeleton: Skeleton | None = None
-        self.motion: MotionResult | None = None
-        self.map = None  # modi.latent.map.MapData
+        self.motion: MotionResult | None = None  # the shown motion
+        self.map: MapData | None = None
         self.map_stage = ""  # '', 'pca', 'clusters', 'final'
         self.map_from_cache = False
         self.errors: list[str] = []  # not yet shown in the error popup
         self.messages: list[str] = []  # status-bar history
-        self.aspect = 16 / 9
-        self._spec = None
+        self.aspect = 16 / 9  # of the 3D view
+        self.shown_what = ""  # what the shown motion is (the last "showing ..." note)
+        self.last_click_latency: float | None = None  # seconds from a click to its motion
+        self._spec: dict | None = None  # the motion spec last requested
         self._motion_version = self._shown_version = 0
         self._requested_what: dict[int, str] = {}  # motion version -> describe_shown() when requested
-        self.shown_what = ""  # what the shown motion is (the last "showing ..." note)
         self._map_version = 0
-        self._map_params = None
+        self._map_request: MapRequest | None = None
         self._click_t: float | None = None
-        self.last_click_latency: float | None = None
-        self._phase = 0.0
+        self._phase = 0.0  # of the ping-pong autoplay
         self._geo = mapgeo.Projector()
-        self._video = None
-        self._init_import()
-        self._init_edit()
+        self.camera = CameraIntents(self)
+        self.imports = ImportIntents(self)
+        self.edits = EditIntents(self)
+        self.files = FileIntents(self, self.imports, self.edits)
 
     # ------------------------------------------------------------------ messages
     def error(self, msg: str) -> None:
@@ -90,6 +107,11 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         """The newest message; a newly shown motion adds "showing ..." (``describe_shown``)."""
         return self.messages[-1] if self.messages else ""
 
+    @property
+    def n_latent(self) -> int:
+        """W+ slots of the loaded checkpoint."""
+        return self.model_info.n_latent if self.model_info else N_LATENT
+
     # ------------------------------------------------------------------ lifecycle
     def load_checkpoint(self, path) -> None:
         path = str(path)
@@ -97,7 +119,7 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
             self.error(f"{path}: no such checkpoint")
             return
         self.state.checkpoint = path
-        self.worker.submit("load", path)
+        self.worker.submit_request(LoadRequest(path))
         self.note(f"loading {Path(path).name}")
 
     def update(self, dt: float = 0.0) -> None:
@@ -106,10 +128,10 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
             for r in self.worker.poll():
                 self._on_result(r)
         self._advance(dt)
-        self._poll_video()
-        self._request_clip_info()
+        self.files.poll_video()
+        self.imports.request_clip_info()
         self.request_motion()
-        self.request_curve()
+        self.edits.request_curve()
 
     def _on_result(self, r) -> None:
         if r.kind == "load":
@@ -127,9 +149,8 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
             self.shown_what = ""  # the new checkpoint's first motion says what it shows
             self._geo.clear()
             self.note(f"loaded {Path(info.path).name} ({info.hash}, iteration {info.iteration})")
-            self._set_directions(info.directions, info.directions_note)
-            if self.state.imported is not None:  # its W+ belongs to the checkpoint it was encoded with
-                self._clip_info_needed = "encode" if old and old != info.hash else "info"
+            self.edits.set_directions(info.directions, info.directions_note)
+            self.imports.checkpoint_loaded(changed=bool(old and old != info.hash))
             self.request_map(force=True)
             return
         if self.model_info is not None and r.tag and r.tag != self.model_info.hash:
@@ -159,11 +180,11 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         elif r.kind == "export":
             self.error(r.error) if r.error else self.note(f"exported {r.value}")
         elif r.kind == "import":
-            self._on_import(r)
+            self.imports.on_result(r)
         elif r.kind == "curve":
-            self._on_curve(r)
+            self.edits.on_curve(r)
         elif r.kind == "directions":
-            self._on_directions(r)
+            self.edits.on_directions(r)
 
     def request_motion(self, force: bool = False) -> None:
         if self.worker is None or self.model_info is None:
@@ -171,7 +192,7 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         spec = motion_spec(self.state)
         if force or spec != self._spec:
             self._spec = spec
-            self._motion_version = self.worker.submit("motion", spec)
+            self._motion_version = self.worker.submit_request(MotionRequest(spec))
             self._requested_what[self._motion_version] = describe_shown(self.state)
 
     def _note_shown(self, version: int) -> None:
@@ -182,14 +203,18 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
             self.shown_what = what
             self.note(f"showing {what}")
 
+    def refresh_motion(self) -> None:
+        """The next update() asks for the motion again (e.g. edits may apply now)."""
+        self._spec = None
+
     def request_map(self, force: bool = False) -> None:
         m = self.state.map
-        params = {"n": m.n, "method": m.method, "k": m.k}
+        req = MapRequest(m.n, m.method, m.k)
         if not self.want_map or self.worker is None or self.model_info is None or (
-                params == self._map_params and not force):
+                req == self._map_request and not force):
             return
-        self._map_params = params
-        self._map_version = self.worker.submit("map", params)
+        self._map_request = req
+        self._map_version = self.worker.submit_request(req)
 
     @property
     def click_time(self) -> float | None:
@@ -225,7 +250,7 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         if f >= n:
             if p.loop:
                 f %= n
-                self._next_in_cluster()
+                self.next_in_cluster()
             else:
                 f, p.playing = n - 1, False
         p.frame = float(f)
@@ -240,7 +265,7 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         p = self.state.playback
         p.playing = False
         f = int(np.floor(p.frame)) + int(delta)
-        p.frame = float(f % self.n_frames if p.loop else np.clip(f, 0, self.n_frames - 1))
+        p.frame = float(f % self.n_frames if p.loop else P.FRAME.clamp(f, hi=self.n_frames - 1))
 
     def scrub(self, f: float) -> None:
         """Timeline drag: pause and show frame f."""
@@ -248,16 +273,17 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         self.set_frame(f)
 
     def set_frame(self, f: float) -> None:
-        self.state.playback.frame = float(np.clip(f, 0, self.n_frames - 1))
+        self.state.playback.frame = P.FRAME.clamp(f, hi=self.n_frames - 1)
 
     def set_speed(self, s: float) -> None:
-        self.state.playback.speed = float(np.clip(s, 0.05, 8.0))
+        self.state.playback.speed = P.SPEED.clamp(s)
 
     def set_loop(self, on: bool) -> None:
         self.state.playback.loop = bool(on)
 
     # ------------------------------------------------------------------ latents
-    def _mark_click(self) -> None:
+    def mark_click(self) -> None:
+        """Now is a latency-critical change (a map click, a new seed): see ``click_time``."""
         self._click_t = time.perf_counter()
 
     def _map_latent(self, i: int) -> Latent:
@@ -276,7 +302,7 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
             self.state.latent = lat
             if self.state.view not in ("single", "psi_strip"):
                 self.state.view = "single"
-        self._mark_click()
+        self.mark_click()
 
     def select_map_point(self, i: int, stop_cluster: bool = True) -> None:
         if self.map is None or not 0 <= int(i) < len(self.map.w):
@@ -306,19 +332,20 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         self.state.map.hovered = None if i is None else int(i)
 
     def set_seed(self, seed: int) -> None:
-        self.state.latent = Latent(seed=int(seed) % 2**32, label=f"seed {int(seed) % 2**32}")
+        seed = int(seed) % (P.SEED.hi + 1)
+        self.state.latent = Latent(seed=seed, label=f"seed {seed}")
         self.state.map.selected = None
-        self._mark_click()
+        self.mark_click()
 
     def set_w(self, w, label: str = "W") -> None:
         self.state.latent = Latent(seed=None, w=encode_w(np.asarray(w, np.float32)), label=label)
-        self._mark_click()
+        self.mark_click()
 
     def set_psi(self, v: float) -> None:
-        self.state.psi = float(np.clip(v, 0.0, 1.5))
+        self.state.psi = P.PSI.clamp(v)
 
     def set_psi_strip(self, values) -> None:
-        vals = [float(np.clip(v, 0, 1.5)) for v in values][:9]
+        vals = [P.PSI.clamp(v) for v in values][:P.PSI_STRIP_COUNT.hi]
         if vals:
             self.state.psi_strip = vals
 
@@ -354,7 +381,7 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         it.a, it.b = it.b, it.a
 
     def set_t(self, t: float) -> None:
-        self.state.interp.t = float(np.clip(t, 0.0, 1.0))
+        self.state.interp.t = P.INTERP_T.clamp(t)
         self.state.interp.pingpong = False
 
     def set_interp_method(self, method: str) -> None:
@@ -368,11 +395,10 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         self._phase = it.t / 2.0
 
     def set_pingpong_period(self, seconds: float) -> None:
-        self.state.interp.period_s = float(np.clip(seconds, 0.2, 120.0))
+        self.state.interp.period_s = P.PERIOD_S.clamp(seconds)
 
     def set_crossover(self, k: int) -> None:
-        n = self.model_info.n_latent if self.model_info else 14
-        self.state.interp.crossover = int(np.clip(k, 0, n))
+        self.state.interp.crossover = P.CROSSOVER.clamp(k, hi=self.n_latent)
 
     def set_crowd(self, **kw) -> None:
         c = self.state.crowd
@@ -380,16 +406,17 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
             if not hasattr(c, key):
                 raise ModiError(f"crowd has no setting {key!r}")
             setattr(c, key, type(getattr(c, key))(value))
-        c.n = int(np.clip(c.n, 1, 256))
-        c.jitter = float(np.clip(c.jitter, 0.1, 0.8))
-        c.spacing = float(np.clip(c.spacing, 0.2, 20.0))
+        c.n = P.CROWD_N.clamp(c.n)
+        c.jitter = P.JITTER.clamp(c.jitter)
+        c.spacing = P.SPACING.clamp(c.spacing)
+        c.seed = P.CROWD_SEED.clamp(c.seed)
 
     def set_style(self, **kw) -> None:
         for key, value in kw.items():
             if not hasattr(self.state.style, key):
                 raise ModiError(f"style has no setting {key!r}")
             if key == "follow":
-                self.set_follow(value)
+                self.camera.set_follow(value)
             else:
                 setattr(self.state.style, key, value)
 
@@ -428,7 +455,8 @@ class Controller(CameraIntents, FileIntents, ImportIntents, EditIntents):
         self.state.playback.frame = 0.0
         self.select_map_point(int(self.map.members(c)[0]), stop_cluster=False)
 
-    def _next_in_cluster(self) -> None:
+    def next_in_cluster(self) -> None:
+        """N: the next member of the cluster being played."""
         m = self.state.map
         if m.cluster is None or self.map is None:
             return

@@ -8,7 +8,7 @@ character by ``Σ step_k n̂_k`` *after* truncation, so a step is in the same W 
 direction's fitted edit radius whatever ψ is, and step 0 leaves W+ bit-identical.
 
 The response curve of a direction is the attribute score of the shown main motion edited by
-``α n̂`` for ``α`` in ``linspace(−r, r, 9)`` (the direction's own step replaced, the other edits
+``α n̂`` for ``α`` in ``linspace(−r, r, CURVE_STEPS)`` (the direction's own step replaced, the other edits
 kept).  Computing directions for a checkpoint that has none runs ``modi.fit_directions`` on N
 latents, with progress and cancellation while it scores them.
 """
@@ -16,34 +16,16 @@ latents, with progress and cancellation while it scores them.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from modi import ModiError
 
+from .params import CURVE_STEPS, DIRECTIONS_N
+from .requests import CurveResult, DirectionSet
+
 DEFAULT_RADIUS = 3.0
-CURVE_STEPS = 9
-
-
-@dataclass
-class DirectionSet:
-    """What the UI shows of a directions file (pure numpy; the normals stay in the worker too)."""
-
-    path: str
-    names: list
-    attrs: dict  # name -> attribute scored for it (ortho variants score their base attribute)
-    radius: dict  # name -> edit radius (slider / curve range)
-    val_accuracy: dict
-    remaining_accuracy: dict
-    n_train: dict
-    cosine: np.ndarray  # (K, K) in the order of names
-    normals: dict = field(repr=False, default_factory=dict)  # name -> (D,) float32
-    suggested_slots: dict = field(default_factory=dict)  # name -> inclusive [lo, hi] from `modi directions --check`
-    kinds: dict = field(default_factory=dict)  # name -> 'svm' | 'gradient' | 'path' | 'ortho' (direction_kind)
-    note: str = ""  # e.g. fitted for another checkpoint hash
-    seconds: float = 0.0
 
 
 def directions_file(ckpt: str) -> Path:
@@ -204,7 +186,8 @@ def live_scores(attrs, joints: np.ndarray, contacts: np.ndarray, roles) -> dict:
 
 
 def response_curve(model, dset: DirectionSet, name: str, base_w_plus: np.ndarray, lo: int, hi: int,
-                   radius: float, steps: int = CURVE_STEPS, clean_feet: bool = False, progress=None) -> dict:
+                   radius: float, steps: int = CURVE_STEPS.default, clean_feet: bool = False,
+                   progress=None) -> CurveResult:
     """Score of G(base + α n̂ on slots lo..hi) for α in linspace(−radius, radius, steps)."""
     import torch
 
@@ -226,12 +209,11 @@ def response_curve(model, dset: DirectionSet, name: str, base_w_plus: np.ndarray
     from modi import score_attributes
 
     s = score_attributes(dset.attrs[name], batch.joints, roles, contacts=batch.contacts)
-    return {"name": name, "attr": dset.attrs[name], "alphas": alphas, "scores": np.asarray(s, np.float64),
-            "slots": [lo, hi]}
+    return CurveResult(name, dset.attrs[name], alphas, np.asarray(s, np.float64), [lo, hi])
 
 
 # ------------------------------------------------------------------------------- computing
-def compute_directions(model, n: int = 2000, progress=None, cancelled=None) -> DirectionSet | None:
+def compute_directions(model, n: int = DIRECTIONS_N.default, progress=None, cancelled=None) -> DirectionSet | None:
     """Fit one direction per attribute on n latents with :func:`modi.fit_directions` (which
     writes the directions and the score cache beside the checkpoint) and return the loaded set
     (None if cancelled). ``progress(fraction, message)`` follows the scoring."""

@@ -22,41 +22,16 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from modi import CheckpointError, ModiError, encoder_candidates
 
-WIN = 64
-OPT_STEPS = 200
+from .params import OPT_STEPS
+from .requests import IMPORT_WINDOW, ClipInfo
+
 OPT_CHUNK = 20
-
-
-@dataclass
-class ClipInfo:
-    path: str
-    name: str
-    n_frames: int  # at 30 fps (after resampling)
-    source_frames: int
-    source_fps: float
-
-    @property
-    def max_start(self) -> int:
-        return max(self.n_frames - WIN, 0)
-
-
-@dataclass
-class ImportResult:
-    info: ClipInfo
-    start: int
-    w_plus: np.ndarray | None  # (L, D) float32; None when only the clip was read
-    method: str = ""  # 'encoder' | 'optimisation'
-    encoder: str = ""  # the encoder file used
-    note: str = ""  # why the fallback was taken, etc.
-    seconds: float = 0.0
-    fit: dict | None = None  # how closely G(W+) matches the window (see fit_errors)
 
 
 class ClipCache:
@@ -120,8 +95,8 @@ def window_rep(clip, n_joints: int, start: int) -> np.ndarray:
     """Clip -> raw window (E, 4, 64) from ``start`` (short clips hold their last pose), rebased."""
     from modi import clip_to_representation, pad_rep, rebase_window
 
-    rep = pad_rep(clip_to_representation(clip).astype(np.float64), n_joints, WIN)
-    return rebase_window(rep[..., start:start + WIN], n_joints).astype(np.float32)
+    rep = pad_rep(clip_to_representation(clip).astype(np.float64), n_joints, IMPORT_WINDOW)
+    return rebase_window(rep[..., start:start + IMPORT_WINDOW], n_joints).astype(np.float32)
 
 
 # ------------------------------------------------------------------------------- encoders
@@ -165,7 +140,7 @@ def find_encoder(model, cache: EncoderCache, path: str | None = None):
     return None, "", "no matching encoder: " + " | ".join(why)
 
 
-def optimise(model, raw: np.ndarray, steps: int = OPT_STEPS, chunk: int = OPT_CHUNK, init=None,
+def optimise(model, raw: np.ndarray, steps: int = OPT_STEPS.default, chunk: int = OPT_CHUNK, init=None,
              progress=None, cancelled=None) -> np.ndarray | None:
     """W+ (L, D) of one raw window by Adam (modi.apps.inversion.optimize_wplus) in chunks of ``chunk``
     steps, peak lr 0.1 decaying (cosine) over the chunks; None when cancelled."""
@@ -205,7 +180,7 @@ def fit_errors(model, raw: np.ndarray, w_plus: np.ndarray) -> dict:
 
 
 def encode_window(model, raw: np.ndarray, method: str, enc_cache: EncoderCache, encoder_path: str | None = None,
-                  steps: int = OPT_STEPS, progress=None, cancelled=None) -> tuple[np.ndarray | None, str, str, str]:
+                  steps: int = OPT_STEPS.default, progress=None, cancelled=None) -> tuple[np.ndarray | None, str, str, str]:
     """(W+ (L, D) or None if cancelled, method used, encoder file, note)."""
     import torch
 

@@ -18,7 +18,7 @@ def handle_keys(app) -> None:
     pressed = imgui.is_key_pressed
     if io.key_ctrl:
         if pressed(K.s, False):
-            ctl.save_state(ui.paths["state"])
+            ctl.files.save_state(ui.paths["state"])
         if pressed(K.o, False) and ui.browser is None and ui.native_dialog is None:
             from .widgets.browser import open_chooser
 
@@ -42,9 +42,9 @@ def handle_keys(app) -> None:
         K.left_bracket: lambda: ctl.set_speed(ctl.state.playback.speed / 1.25),
         K.right_bracket: lambda: ctl.set_speed(ctl.state.playback.speed * 1.25),
         K.l: lambda: ctl.set_loop(not ctl.state.playback.loop),
-        K.f: ctl.frame_camera,
-        K.c: ctl.toggle_follow,
-        K.r: ctl.reset_camera,
+        K.f: ctl.camera.frame,
+        K.c: ctl.camera.toggle_follow,
+        K.r: ctl.camera.reset,
         K._1: lambda: ctl.set_view("single"),
         K._2: lambda: ctl.set_view("interp"),
         K._3: lambda: ctl.set_view("mix"),
@@ -52,7 +52,7 @@ def handle_keys(app) -> None:
         K.a: lambda: ctl.set_endpoint("A"),
         K.b: lambda: ctl.set_endpoint("B"),
         K.g: lambda: ctl.set_seed(random.randrange(1 << 31)),
-        K.n: ctl._next_in_cluster,
+        K.n: ctl.next_in_cluster,
         K.p: lambda: ui.requests.add("screenshot"),
     }
     repeat = (K.left_arrow, K.right_arrow, K.comma, K.period)
@@ -79,8 +79,8 @@ def handle_camera(app, view) -> None:
     if st["on"] and (dx or dy):
         h = max(y1 - y0, 1.0)
         if right or (left and io.key_shift):
-            ctl.pan(dx / h, dy / h)
+            ctl.camera.pan(dx / h, dy / h)
         elif left:
-            ctl.orbit(-dx * ORBIT_DEG_PER_PX, dy * ORBIT_DEG_PER_PX)
+            ctl.camera.orbit(-dx * ORBIT_DEG_PER_PX, dy * ORBIT_DEG_PER_PX)
     if inside and io.mouse_wheel and not io.want_capture_mouse:
-        ctl.zoom(io.mouse_wheel)
+        ctl.camera.zoom(io.mouse_wheel)

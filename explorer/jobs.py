@@ -22,30 +22,31 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from modi import CheckpointError, MapData, ModiError, asset_dir, load_cached_map, map_cache_key, save_cached_map
 
-from .latents import MotionResult, compute_motion
+from .latents import compute_motion
+from .requests import (
+    CurveRequest,
+    CurveResult,
+    DirectionSet,
+    DirectionsRequest,
+    ExportRequest,
+    ImportRequest,
+    ImportResult,
+    LoadRequest,
+    MapRequest,
+    MapResult,
+    ModelInfo,
+    MotionRequest,
+    MotionResult,
+    expect,
+)
 from .worker import Worker, cancelled_marker
-
-
-@dataclass
-class ModelInfo:
-    path: str
-    hash: str
-    names: list
-    parents: np.ndarray
-    feet: tuple
-    n_latent: int
-    latent_dim: int
-    iteration: int | None
-    rest: np.ndarray  # (J, 3) metres: the skeleton's rest pose (zero rotations)
-    directions: object = None  # explorer.edits.DirectionSet beside the checkpoint, or None
-    directions_note: str = ""  # why there are none
 
 
 def rest_pose(model) -> np.ndarray:
@@ -58,15 +59,6 @@ def rest_pose(model) -> np.ndarray:
     j = model.synthesize(torch.as_tensor(model.w_avg).reshape(1, -1)).joints[0, 0].astype(np.float32)
     j[:, [0, 2]] -= j[0, [0, 2]]
     return j
-
-
-@dataclass
-class MapResult:
-    data: MapData
-    stage: str  # 'pca' (labels may be pending), 'clusters', 'final'
-    clustered: bool
-    from_cache: bool = False
-    cache_path: str = ""
 
 
 def cache_dirs(ckpt_path: str | None) -> list[Path]:
@@ -189,7 +181,7 @@ class Session:
         self.last_motion: MotionResult | None = None
         self.embedder = EmbedServer() if embed_server else None
         self._lock = threading.Lock()
-        self.directions = None  # explorer.edits.DirectionSet of the loaded model
+        self.directions: DirectionSet | None = None  # of the loaded model
         self.clips = ClipCache()
         self.encoders = EncoderCache()
 
@@ -199,9 +191,10 @@ class Session:
         return self.model
 
     # --- jobs -------------------------------------------------------------------------------
-    def load(self, path: str, ctx) -> ModelInfo:
+    def load(self, req: LoadRequest, ctx) -> ModelInfo:
         from modi import Model
 
+        path = req.path
         ctx.progress(0.1, f"loading {Path(path).name}")
         model = Model.load(path)
         from .edits import find_directions
@@ -218,40 +211,38 @@ class Session:
         d = self.directions
         return sorted(set(d.attrs.values())) if d is not None else []
 
-    def motion(self, spec: dict, ctx) -> MotionResult:
+    def motion(self, req: MotionRequest, ctx) -> MotionResult:
         model = self.require_model()
         ctx.tag = model.hash
-        res = compute_motion(model, spec, progress=ctx.progress, directions=self.directions,
+        res = compute_motion(model, req.spec, progress=ctx.progress, directions=self.directions,
                              original=lambda path, start: self.clips.original(model, path, start),
                              score_attrs=self._score_attrs())
         res.version = ctx.version
         self.last_motion = res
         return res
 
-    def import_clip(self, payload: dict, ctx):
-        """Read a BVH, cut the window, encode it (payload: path, start, method, encoder, steps,
-        encode=False to only read the clip's length)."""
-        from .imports import ImportResult, encode_window, fit_errors
+    def import_clip(self, req: ImportRequest, ctx) -> ImportResult:
+        """Read a BVH, cut the window, encode it (or with ``encode=False`` only read the clip's length)."""
+        from .imports import encode_window, fit_errors
 
         model = self.require_model()
         ctx.tag = model.hash
         t0 = time.perf_counter()
-        ctx.progress(0.02, f"reading {Path(payload['path']).name}")
-        raw, info, start = self.clips.window(model, payload["path"], int(payload.get("start", 0)))
-        if not payload.get("encode", True):
+        ctx.progress(0.02, f"reading {Path(req.path).name}")
+        raw, info, start = self.clips.window(model, req.path, int(req.start))
+        if not req.encode:
             return ImportResult(info, start, None, seconds=time.perf_counter() - t0)
         ctx.progress(0.1, "encoding into W+")
         w, method, file, note = encode_window(
-            model, raw, payload.get("method", "auto"), self.encoders, payload.get("encoder") or None,
-            int(payload.get("steps", 200)), progress=lambda f, m: ctx.progress(0.1 + 0.9 * f, m),
-            cancelled=ctx.cancelled)
+            model, raw, req.method, self.encoders, req.encoder or None, int(req.steps),
+            progress=lambda f, m: ctx.progress(0.1 + 0.9 * f, m), cancelled=ctx.cancelled)
         if w is None:
             return cancelled_marker()
         seconds = time.perf_counter() - t0
-        self.clips.original(model, payload["path"], start)  # warm: the motion job shows it next
+        self.clips.original(model, req.path, start)  # warm: the motion job shows it next
         return ImportResult(info, start, w, method, file, note, seconds, fit_errors(model, raw, w))
 
-    def curve(self, payload: dict, ctx) -> dict:
+    def curve(self, req: CurveRequest, ctx) -> CurveResult:
         """Response curve of one direction around the shown motion (see explorer.edits)."""
         from .edits import response_curve, slot_range
         from .latents import plan
@@ -261,30 +252,28 @@ class Session:
         dset = self.directions
         if dset is None:
             raise ModiError("no directions are loaded")
-        name = payload["name"]
-        spec = payload["spec"]
+        name, spec = req.name, req.spec
         w_plus, *_ = plan(model, spec, dset)  # the shown main W+, this direction's own step removed
         lo, hi = slot_range(spec["edit"].get("slots"), model.n_latent)
-        out = response_curve(model, dset, name, w_plus[0], lo, hi, float(payload.get("radius") or dset.radius[name]),
-                             int(payload.get("steps", 9)), bool(spec.get("clean_feet")), ctx.progress)
-        out["key"] = payload.get("key")
-        return out
+        out = response_curve(model, dset, name, w_plus[0], lo, hi, float(req.radius or dset.radius[name]),
+                             int(req.steps), bool(spec.get("clean_feet")), ctx.progress)
+        return replace(out, key=req.key)
 
-    def fit_directions(self, payload: dict, ctx):
+    def fit_directions(self, req: DirectionsRequest, ctx) -> DirectionSet:
         from .edits import compute_directions
 
         model = self.require_model()
         ctx.tag = model.hash
-        dset = compute_directions(model, int(payload.get("n", 2000)), progress=ctx.progress, cancelled=ctx.cancelled)
+        dset = compute_directions(model, int(req.n), progress=ctx.progress, cancelled=ctx.cancelled)
         if dset is None:
             return cancelled_marker()
         self.directions = dset
         return dset
 
-    def build_map(self, params: dict, ctx):
+    def build_map(self, req: MapRequest, ctx) -> MapResult:
         model = self.require_model()
         ctx.tag = model.hash
-        n, method, k = int(params["n"]), params["method"], int(params["k"])
+        n, method, k = int(req.n), req.method, int(req.k)
         dirs = cache_dirs(model.path)
         key = map_cache_key(model.hash, n, 0, method, k, 1.0)
         for d in dirs:
@@ -326,21 +315,21 @@ class Session:
         save_cached_map(path, key, data)
         return MapResult(data, "final", True, False, str(path))
 
-    def export_bvh(self, payload: dict, ctx) -> str:
+    def export_bvh(self, req: ExportRequest, ctx) -> str:
         from modi import write_bvh
 
         model = self.require_model()
-        motion = payload.get("motion") or self.last_motion
-        if motion is None or motion.batch is None:
+        batch = req.batch if req.batch is not None else getattr(self.last_motion, "batch", None)
+        if batch is None:
             raise ModiError("nothing to export yet (no motion has been generated)")
-        i = int(payload.get("index", 0))
-        if not 0 <= i < len(motion.batch):
-            raise ModiError(f"export: agent {i} does not exist (0..{len(motion.batch) - 1})")
-        path = Path(payload["path"])
+        i = int(req.index)
+        if not 0 <= i < len(batch):
+            raise ModiError(f"export: agent {i} does not exist (0..{len(batch) - 1})")
+        path = Path(req.path)
         if path.suffix.lower() != ".bvh":
             raise ModiError(f"{path}: BVH export needs a .bvh file name")
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_bvh(path, model.to_bvh(motion.batch, i))
+        write_bvh(path, model.to_bvh(batch, i))
         return str(path)
 
     def close(self) -> None:
@@ -350,13 +339,16 @@ class Session:
 
 def make_worker(session: Session, rest: dict | None = None) -> Worker:
     """The explorer's worker; rest e.g. {"motion": 0.6} paces back-to-back motions (see Worker);
-    response curves are always paced (1.0) so a slider drag never hands the CPU to them."""
-    return Worker({
-        "load": ("fast", lambda p, ctx: session.load(p, ctx)),
-        "motion": ("fast", lambda p, ctx: session.motion(p, ctx)),
-        "export": ("fast", lambda p, ctx: session.export_bvh(p, ctx)),
-        "map": ("slow", lambda p, ctx: session.build_map(p, ctx)),
-        "import": ("import", lambda p, ctx: session.import_clip(p, ctx)),
-        "curve": ("edit", lambda p, ctx: session.curve(p, ctx)),
-        "directions": ("directions", lambda p, ctx: session.fit_directions(p, ctx)),
-    }, rest={"curve": 1.0, **(rest or {})})
+    response curves are always paced (1.0) so a slider drag never hands the CPU to them.  Each job
+    takes its typed request (explorer.requests); any other payload is an error result naming both."""
+    jobs = {"load": ("fast", session.load), "motion": ("fast", session.motion),
+            "export": ("fast", session.export_bvh), "map": ("slow", session.build_map),
+            "import": ("import", session.import_clip), "curve": ("edit", session.curve),
+            "directions": ("directions", session.fit_directions)}
+    return Worker({kind: (lane, typed_job(kind, fn)) for kind, (lane, fn) in jobs.items()},
+                  rest={"curve": 1.0, **(rest or {})})
+
+
+def typed_job(kind: str, fn):
+    """fn(request, ctx) that first checks the request is job ``kind``'s type (requests.expect)."""
+    return lambda payload, ctx: fn(expect(kind, payload), ctx)

@@ -22,42 +22,17 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
 from modi import ModiError
 
+from .requests import MotionResult
 from .state import ExplorerState, Latent, decode_w
 
 GHOST_ROLES = ("ghost A", "ghost B", "ghost original")
 ORIGINAL_ROLES = ("original", "ghost original")
-
-
-@dataclass
-class MotionResult:
-    """What the scene needs: joints (B, T, J, 3) metres, contacts (B, T, 2), placement (B, 2) XZ
-    metres, frame offsets (B,), roles (B,) ('main', 'agent', 'ghost A', 'psi=0.70'...), the W+ used
-    (B, L, D) and the pre-truncation main W+ (L, D)."""
-
-    spec: dict
-    joints: np.ndarray
-    contacts: np.ndarray
-    positions: np.ndarray
-    offsets: np.ndarray
-    roles: list
-    w_plus: np.ndarray
-    main_w: np.ndarray
-    batch: object = None  # modi.model.MotionBatch (for BVH export)
-    seconds: float = 0.0
-    notes: list = field(default_factory=list)
-    version: int = 0
-    scores: dict = field(default_factory=dict)  # attribute -> live score of the main character
-
-    @property
-    def n_frames(self) -> int:
-        return int(self.joints.shape[1])
 
 
 def motion_spec(state: ExplorerState) -> dict:

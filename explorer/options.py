@@ -7,6 +7,7 @@ import os
 
 from modi import ModiError
 
+from .params import VIDEO_FRAMES
 from .render.errors import RenderError
 
 
@@ -25,8 +26,8 @@ def check_outputs(screenshot, video, frames: int, size) -> None:
     if not screenshot and not video:
         raise ModiError("--headless needs --screenshot OUT.png and/or --video OUT.mp4")
     if video:
-        if frames < 1:
-            raise RenderError(f"{video}: --frames must be at least 1, got {frames}")
+        if frames < VIDEO_FRAMES.lo:
+            raise RenderError(f"{video}: --frames must be at least {VIDEO_FRAMES.lo}, got {frames}")
         if size[0] % 2 or size[1] % 2:
             raise RenderError(f"{video}: video size must be even (libx264/yuv420p), got {size[0]}x{size[1]}; "
                               f"try --size {size[0] + size[0] % 2}x{size[1] + size[1] % 2}")

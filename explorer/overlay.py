@@ -48,7 +48,7 @@ def draw_view_text(app, dl, rect) -> None:
         im = st.imported
         if im is not None and im.view_mode != "hidden":
             text += " · original " + ("beside" if im.view_mode == "side_by_side" else "overlaid (cyan)")
-        if ctl.import_pending:
+        if ctl.imports.pending:
             text += " · importing..."
         if ctl.motion is None:
             text += " · generating..."

@@ -11,9 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .latents import GHOST_ROLES, ORIGINAL_ROLES, MotionResult
+from . import params as P
+from .latents import GHOST_ROLES, ORIGINAL_ROLES
 from .render.camera import OrbitCamera
 from .render.scene import PALETTE, SceneFrame
+from .requests import MotionResult
 from .state import ExplorerState
 
 TRAIL_FRAMES = 24
@@ -32,8 +34,8 @@ def cluster_colors(k: int) -> np.ndarray:
 
 
 def psi_color(psi: float) -> np.ndarray:
-    """Blue at ψ = 0 through grey to orange at ψ = 1.5."""
-    u = float(np.clip(psi / 1.5, 0, 1))
+    """Blue at ψ = 0 through grey to orange at the largest ψ."""
+    u = float(np.clip(psi / P.PSI.hi, 0, 1))
     return (np.array([0.25, 0.5, 0.95]) * (1 - u) + np.array([0.95, 0.5, 0.2]) * u).astype(np.float32)
 
 

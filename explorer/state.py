@@ -25,6 +25,8 @@ import numpy as np
 
 from modi import ModiError, atomic_write_text
 
+from . import params as P
+
 STATE_VERSION = 2  # 2: imported BVH, edit; version-1 files load with neither
 VIEWS = ("single", "interp", "mix", "psi_strip")
 LAYOUTS = ("grid", "circle", "random")
@@ -33,7 +35,6 @@ METHODS = ("umap", "tsne", "pca")
 CLICK_ACTIONS = ("current", "A", "B")
 INTERP_METHODS = ("lerp", "slerp")
 IMPORT_VIEWS = ("side_by_side", "overlay", "hidden")  # how the imported original is shown
-MAX_EDIT_STEP = 1000.0
 
 
 class StateError(ModiError):
@@ -65,12 +66,12 @@ class Latent:
     """One latent: W (base64) wins over seed when both are set; map_index/map_xy say where it
     came from on the map (for markers); label is a human description."""
 
-    seed: int | None = 0
+    seed: int | None = P.SEED.default
     w: str | None = None
     map_index: int | None = None
     map_xy: list | None = None
     cluster: int | None = None  # the map cluster it belongs to (colours the character)
-    label: str = "seed 0"
+    label: str = f"seed {P.SEED.default}"
 
     def has_value(self) -> bool:
         return self.w is not None or self.seed is not None
@@ -80,28 +81,28 @@ class Latent:
 class Interp:
     a: Latent | None = None
     b: Latent | None = None
-    t: float = 0.5
+    t: float = P.INTERP_T.default
     method: str = "lerp"  # 'lerp' in W | 'slerp' in Z (both endpoints need seeds)
     pingpong: bool = False
-    period_s: float = 4.0  # one 0 -> 1 -> 0 cycle of the ping-pong autoplay
-    crossover: int = 7  # style mixing: W+ slots [0, crossover) from A, the rest from B
+    period_s: float = P.PERIOD_S.default  # one 0 -> 1 -> 0 cycle of the ping-pong autoplay
+    crossover: int = P.CROSSOVER.default  # style mixing: W+ slots [0, crossover) from A, the rest from B
 
 
 @dataclass
 class Crowd:
-    n: int = 1
+    n: int = P.CROWD_N.default
     layout: str = "grid"
-    spacing: float = 1.5  # metres between neighbours
-    jitter: float = 0.3  # sigma of the latent jitter around the shown W
+    spacing: float = P.SPACING.default  # metres between neighbours
+    jitter: float = P.JITTER.default  # sigma of the latent jitter around the shown W
     time_offsets: bool = True
-    seed: int = 0
+    seed: int = P.CROWD_SEED.default
 
 
 @dataclass
 class Playback:
-    frame: float = 0.0
+    frame: float = P.FRAME.default
     playing: bool = True
-    speed: float = 1.0
+    speed: float = P.SPEED.default
     loop: bool = True
 
 
@@ -113,19 +114,19 @@ class Style:
     show_contacts: bool = True
     show_ghosts: bool = True  # interpolation view: A and B as ghosts beside the blend
     follow: bool = True  # the camera moves along with the main character
-    ui_scale: float = 1.0
+    ui_scale: float = P.UI_SCALE.default
 
 
 @dataclass
 class MapParams:
-    n: int = 4096
+    n: int = P.MAP_N.default
     method: str = "umap"
-    k: int = 8
+    k: int = P.MAP_K.default
     selected: int | None = None
     hovered: int | None = None
     click_action: str = "current"  # what a map click sets: the current latent, A or B
     cluster: int | None = None  # 'play cluster': the cluster being cycled
-    cluster_pos: int = 0
+    cluster_pos: int = P.CLUSTER_POS.default
 
 
 @dataclass
@@ -134,7 +135,7 @@ class Imported:
     base64 L·D floats, the same value as the current latent had when it was imported)."""
 
     path: str = ""  # absolute path of the BVH
-    window_start: int = 0  # first frame (at 30 fps) of the 64-frame window
+    window_start: int = P.WINDOW_START.default  # first frame (at 30 fps) of the 64-frame window
     view_mode: str = "side_by_side"  # the original beside the reconstruction, overlaid as a ghost, or hidden
     w: str | None = None  # the window's W+
     method: str = ""  # 'encoder' | 'optimisation'
@@ -159,8 +160,8 @@ class ExplorerState:
     checkpoint_hash: str = ""
     view: str = "single"
     latent: Latent = field(default_factory=Latent)
-    psi: float = 0.7
-    psi_strip: list = field(default_factory=lambda: [0.0, 0.35, 0.7, 1.0, 1.3])
+    psi: float = P.PSI.default
+    psi_strip: list = field(default_factory=lambda: list(P.PSI_STRIP))
     interp: Interp = field(default_factory=Interp)
     crowd: Crowd = field(default_factory=Crowd)
     camera: dict | None = None  # OrbitCamera.to_dict(); None = frame the motion automatically
@@ -223,6 +224,12 @@ def _num(where: str, v, lo: float, hi: float, integer: bool = False):
         raise StateError(f"{where}: {v!r} is outside [{lo}, {hi}]")
 
 
+def _param(where: str, v, p: P.Param, optional: bool = False) -> None:
+    """v is a value of parameter p (or None when optional)."""
+    if not (optional and v is None):
+        _num(where, v, p.lo, p.hi, p.integer)
+
+
 def _choice(where: str, v, options) -> None:
     if v not in options:
         raise StateError(f"{where}: {v!r} is not one of {', '.join(options)}")
@@ -243,7 +250,7 @@ def _latent(where: str, lat: Latent | None, required: bool) -> None:
         if required:
             raise StateError(f"{where}: missing")
         return
-    _opt_int(f"{where}.seed", lat.seed, 0, 2**32 - 1)
+    _param(f"{where}.seed", lat.seed, P.SEED, optional=True)
     if lat.w is not None:
         if not isinstance(lat.w, str):
             raise StateError(f"{where}.w: expected a base64 string, got {type(lat.w).__name__}")
@@ -251,7 +258,7 @@ def _latent(where: str, lat: Latent | None, required: bool) -> None:
     if not lat.has_value():
         raise StateError(f"{where}: needs a seed or a w")
     _opt_int(f"{where}.map_index", lat.map_index)
-    _opt_int(f"{where}.cluster", lat.cluster, 0, 64)
+    _param(f"{where}.cluster", lat.cluster, P.CLUSTER, optional=True)
     if lat.map_xy is not None and (not isinstance(lat.map_xy, (list, tuple)) or len(lat.map_xy) != 2):
         raise StateError(f"{where}.map_xy: expected [x, y], got {lat.map_xy!r}")
     if not isinstance(lat.label, str):
@@ -267,26 +274,27 @@ def validate(s: ExplorerState) -> ExplorerState:
             raise StateError(f"{name}: expected a string")
     _choice("view", s.view, VIEWS)
     _latent("latent", s.latent, True)
-    _num("psi", s.psi, 0.0, 1.5)
-    if not isinstance(s.psi_strip, list) or not 1 <= len(s.psi_strip) <= 9:
-        raise StateError(f"psi_strip: expected a list of 1-9 values, got {s.psi_strip!r}")
+    _param("psi", s.psi, P.PSI)
+    count = P.PSI_STRIP_COUNT
+    if not isinstance(s.psi_strip, list) or not count.lo <= len(s.psi_strip) <= count.hi:
+        raise StateError(f"psi_strip: expected a list of {count.lo}-{count.hi} values, got {s.psi_strip!r}")
     for i, p in enumerate(s.psi_strip):
-        _num(f"psi_strip[{i}]", p, 0.0, 1.5)
+        _param(f"psi_strip[{i}]", p, P.PSI)
     it = s.interp
     _latent("interp.a", it.a, False)
     _latent("interp.b", it.b, False)
-    _num("interp.t", it.t, 0.0, 1.0)
+    _param("interp.t", it.t, P.INTERP_T)
     _choice("interp.method", it.method, INTERP_METHODS)
     _flag("interp.pingpong", it.pingpong)
-    _num("interp.period_s", it.period_s, 0.2, 120.0)
-    _num("interp.crossover", it.crossover, 0, 64, integer=True)
+    _param("interp.period_s", it.period_s, P.PERIOD_S)
+    _param("interp.crossover", it.crossover, P.CROSSOVER)
     c = s.crowd
-    _num("crowd.n", c.n, 1, 256, integer=True)
+    _param("crowd.n", c.n, P.CROWD_N)
     _choice("crowd.layout", c.layout, LAYOUTS)
-    _num("crowd.spacing", c.spacing, 0.2, 20.0)
-    _num("crowd.jitter", c.jitter, 0.1, 0.8)
+    _param("crowd.spacing", c.spacing, P.SPACING)
+    _param("crowd.jitter", c.jitter, P.JITTER)
     _flag("crowd.time_offsets", c.time_offsets)
-    _num("crowd.seed", c.seed, 0, 2**31 - 1, integer=True)
+    _param("crowd.seed", c.seed, P.CROWD_SEED)
     if s.camera is not None:
         if not isinstance(s.camera, dict):
             raise StateError("camera: expected an object or null")
@@ -297,29 +305,29 @@ def validate(s: ExplorerState) -> ExplorerState:
             for x in (v if k == "target" else [v]):
                 _num(f"camera.{k}", x, -1e6, 1e6)
     p = s.playback
-    _num("playback.frame", p.frame, 0.0, 1e6)
+    _param("playback.frame", p.frame, P.FRAME)
     _flag("playback.playing", p.playing)
-    _num("playback.speed", p.speed, 0.05, 8.0)
+    _param("playback.speed", p.speed, P.SPEED)
     _flag("playback.loop", p.loop)
     st = s.style
     _choice("style.shape", st.shape, SHAPES)
     for name in ("clean_feet", "show_trail", "show_contacts", "show_ghosts", "follow"):
         _flag(f"style.{name}", getattr(st, name))
-    _num("style.ui_scale", st.ui_scale, 0.5, 3.0)
+    _param("style.ui_scale", st.ui_scale, P.UI_SCALE)
     m = s.map
-    _num("map.n", m.n, 16, 20000, integer=True)
+    _param("map.n", m.n, P.MAP_N)
     _choice("map.method", m.method, METHODS)
-    _num("map.k", m.k, 1, 64, integer=True)
+    _param("map.k", m.k, P.MAP_K)
     _opt_int("map.selected", m.selected)
     _opt_int("map.hovered", m.hovered)
     _choice("map.click_action", m.click_action, CLICK_ACTIONS)
     _opt_int("map.cluster", m.cluster)
-    _num("map.cluster_pos", m.cluster_pos, 0, 2**31 - 1, integer=True)
+    _param("map.cluster_pos", m.cluster_pos, P.CLUSTER_POS)
     im = s.imported
     if im is not None:
         if not isinstance(im.path, str) or not im.path:
             raise StateError("imported.path: expected a file name")
-        _num("imported.window_start", im.window_start, 0, 10**7, integer=True)
+        _param("imported.window_start", im.window_start, P.WINDOW_START)
         _choice("imported.view_mode", im.view_mode, IMPORT_VIEWS)
         if im.w is not None:
             if not isinstance(im.w, str):
@@ -334,12 +342,12 @@ def validate(s: ExplorerState) -> ExplorerState:
     for k, v in e.steps.items():
         if not isinstance(k, str) or not k:
             raise StateError(f"edit.steps: direction names must be strings, got {k!r}")
-        _num(f"edit.steps.{k}", v, -MAX_EDIT_STEP, MAX_EDIT_STEP)
+        _param(f"edit.steps.{k}", v, P.EDIT_STEP)
     if e.slots is not None:
         if not isinstance(e.slots, (list, tuple)) or len(e.slots) != 2:
             raise StateError(f"edit.slots: expected [from, to] or null, got {e.slots!r}")
-        _num("edit.slots[0]", e.slots[0], 0, 64, integer=True)
-        _num("edit.slots[1]", e.slots[1], 0, 64, integer=True)
+        _param("edit.slots[0]", e.slots[0], P.EDIT_SLOT)
+        _param("edit.slots[1]", e.slots[1], P.EDIT_SLOT)
         if e.slots[0] > e.slots[1]:
             raise StateError(f"edit.slots: from {e.slots[0]} is after to {e.slots[1]}")
     if e.selected is not None and not isinstance(e.selected, str):

@@ -12,6 +12,7 @@ in the next, up in the one after), exactly like a user.  A script is a JSON list
     {"screenshot": "out.png"}                                 the whole window
     {"save_state": "s.json"}
     {"ctl": "set_crowd", "kwargs": {"n": 16}}                   call a controller intent
+    {"ctl": "imports.import_bvh", "args": ["walk.bvh"]}         ... or one of an intent object
     {"help": true}                                            show / hide the help overlay
     {"drop": ["walk.bvh"]}                                    files dropped onto the window
     {"mouse": [x, y]}                                         move the mouse (e.g. off a tooltip)
@@ -29,6 +30,18 @@ import time
 
 import numpy as np
 from imgui_bundle import imgui
+
+
+def intent(ctl, name: str):
+    """The controller method ``name`` ('set_crowd'), or a dotted intent ('imports.import_bvh')."""
+    obj = ctl
+    for part in name.split("."):
+        if not part or part.startswith("_") or not hasattr(obj, part):
+            raise KeyError(f"no intent {name!r} on the controller")
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise KeyError(f"{name!r} is not an intent (not callable)")
+    return obj
 
 
 class Runner:
@@ -64,7 +77,7 @@ class Runner:
         cond = {"motion": lambda: ctl.motion is not None and not ctl.motion_pending,
                 "map": lambda: ctl.map is not None,
                 "map_final": lambda: ctl.map_stage == "final",
-                "import": lambda: not ctl.import_pending and not ctl.motion_pending,
+                "import": lambda: not ctl.imports.pending and not ctl.motion_pending,
                 "idle": lambda: not ctl.busy and not ctl.motion_pending}[what]
         while not cond():
             if time.perf_counter() - t0 > timeout:
@@ -165,7 +178,7 @@ class Runner:
             self.app.ui.requests.add("screenshot")
             self.app.frame()
         elif "ctl" in s:
-            getattr(self.app.ctl, s["ctl"])(*s.get("args", []), **s.get("kwargs", {}))
+            intent(self.app.ctl, s["ctl"])(*s.get("args", []), **s.get("kwargs", {}))
         elif "click" in s:
             self.click_widget(s["click"])
         elif "mouse" in s:
@@ -183,7 +196,7 @@ class Runner:
         elif "help" in s:
             self.app.ui.show_help = bool(s["help"])
         elif "save_state" in s:
-            self.app.ctl.save_state(s["save_state"])
+            self.app.ctl.files.save_state(s["save_state"])
         return out
 
     def finish(self) -> dict:

@@ -8,6 +8,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from .params import VIDEO_FRAMES
 from .render.errors import RenderError
 from .state import ExplorerState, save_state
 
@@ -33,7 +34,7 @@ def start_video(state: ExplorerState, path, frames: int, size) -> VideoJob:
     w, h = int(size[0]), int(size[1])
     if w <= 0 or h <= 0 or w % 2 or h % 2:
         raise RenderError(f"{path}: video size must be positive and even, got {w}x{h}")
-    if int(frames) < 1:
+    if int(frames) < VIDEO_FRAMES.lo:
         raise RenderError(f"{path}: need at least one frame")
     if not state.checkpoint:
         raise RenderError("no checkpoint is loaded")

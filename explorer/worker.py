@@ -7,7 +7,9 @@ kind runs.  Kinds run on lanes (one thread each): ``fast`` (load, motion, export
 its request; a job may post intermediate results (``stage``) and progress before it finishes, and
 can ask ``ctx.cancelled()`` whether a newer request of its kind is waiting.
 
-    w = Worker({"motion": ("fast", fn)});  v = w.submit("motion", spec);  ...;  w.poll()
+    w = Worker({"motion": ("fast", fn)});  v = w.submit("motion", payload);  ...;  w.poll()
+
+The explorer's payloads are the typed requests of ``explorer.requests`` (``submit_request``).
 """
 
 from __future__ import annotations
@@ -101,6 +103,10 @@ class Worker:
             self._pending[kind] = (self._version, payload, time.perf_counter())
             self._cv.notify_all()
             return self._version
+
+    def submit_request(self, request) -> int:
+        """submit(request.kind, request) for a typed request (explorer.requests)."""
+        return self.submit(request.kind, request)
 
     def poll(self) -> list[Result]:
         """Results (intermediate and final) that arrived since the last poll, oldest first."""

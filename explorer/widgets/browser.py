@@ -9,6 +9,7 @@ from pathlib import Path
 from imgui_bundle import imgui
 
 from ..file_browser import FileBrowser, NativeDialog, native_dialog_available
+from ..params import VIDEO_SIZE
 from .common import UI, dim, record, tip
 
 POPUP = "Choose a file"
@@ -36,7 +37,7 @@ def browse_button(ui: UI, purpose: str) -> None:
 
 def _start_path(ui: UI, purpose: str) -> Path:
     key = "state" if purpose == "state_load" else purpose
-    typed = ui.ctl.encoder_path if purpose == "encoder" else ui.paths.get(key, "")
+    typed = ui.ctl.imports.encoder_path if purpose == "encoder" else ui.paths.get(key, "")
     return Path(typed).expanduser() if typed else Path.cwd()
 
 
@@ -57,22 +58,22 @@ def deliver(ui: UI, purpose: str, path: Path) -> None:
     """Put the chosen path where it belongs and run the action it was chosen for."""
     ctl, p = ui.ctl, str(path)
     if purpose == "encoder":
-        ctl.encoder_path = p
+        ctl.imports.set_options(encoder=p)
         return
     ui.paths["state" if purpose == "state_load" else purpose] = p
     if purpose == "import":
         ui.header_open["Imported BVH"] = True
-        ctl.import_bvh(p)
+        ctl.imports.import_bvh(p)
     elif purpose == "ckpt":
         ctl.load_checkpoint(p)
     elif purpose == "state_load":
-        ctl.load_state(p)
+        ctl.files.load_state(p)
     elif purpose == "state":
-        ctl.save_state(p)
+        ctl.files.save_state(p)
     elif purpose == "bvh":
-        ctl.export_bvh(p, 0)
+        ctl.files.export_bvh(p, 0)
     elif purpose == "video":
-        ctl.export_video(p, ui.video_frames, (1280, 720))
+        ctl.files.export_video(p, ui.video_frames, VIDEO_SIZE)
     elif purpose == "screenshot":
         ui.requests.add("screenshot")
 

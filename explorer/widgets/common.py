@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 from imgui_bundle import imgui
 
+from ..params import PSI_STRIP, VIDEO_FRAMES
+
 
 @dataclass
 class UI:
@@ -21,17 +23,16 @@ class UI:
     paths: dict = field(default_factory=lambda: {
         "state": "explorer_state.json", "bvh": "motion.bvh", "video": "motion.mp4",
         "screenshot": "explorer.png", "ckpt": "", "import": ""})
-    video_frames: int = 64
+    video_frames: int = VIDEO_FRAMES.default
     seed_a: int = 1
     seed_b: int = 2
     seed_entry: int = 0
     map_edit: dict = field(default_factory=dict)
     pending_scale: float | None = None
     wide_timeline: bool = True
-    strip: list = field(default_factory=lambda: [5, 0.0, 1.3])  # count, from, to
+    strip: list = field(default_factory=lambda: [len(PSI_STRIP), PSI_STRIP[0], PSI_STRIP[-1]])  # count, from, to
     import_start: int | None = None  # the window-start slider while it is dragged
     header_open: dict = field(default_factory=dict)  # panel title -> open/close it on the next frame
-    dir_n: int = 2000  # samples for computing directions
     browser: object | None = None  # explorer.file_browser.FileBrowser while the built-in chooser is open
     browser_just_opened: bool = False
     native_dialog: object | None = None  # explorer.file_browser.NativeDialog while one is pending

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from imgui_bundle import imgui
 
+from ..params import DIRECTIONS_N
 from .common import UI, dim, dim_wrapped, record, tip
 
 SHORT = {
@@ -61,17 +62,17 @@ def _progress(ui: UI, kind: str) -> bool:
 
 def _no_directions(ui: UI) -> None:
     ctl = ui.ctl
-    imgui.text_wrapped(ctl.directions_note or "no directions are loaded")
-    if ctl.directions_pending:
+    imgui.text_wrapped(ctl.edits.directions_note or "no directions are loaded")
+    if ctl.edits.directions_pending:
         if not _progress(ui, "directions"):
             dim("computing directions ...")
         return
     dim_wrapped("Fit one linear-SVM direction per attribute in W (written beside the checkpoint).")
     imgui.set_next_item_width(ui.font_px * 6)
-    _, ui.dir_n = imgui.input_int("samples N", ui.dir_n, 500, 2000)
-    ui.dir_n = int(np.clip(ui.dir_n, 64, 50000))
+    _, n = imgui.input_int("samples N", ctl.edits.directions_n, *DIRECTIONS_N.step)
+    ctl.edits.directions_n = DIRECTIONS_N.clamp(n)
     if imgui.button("Compute directions"):
-        ctl.compute_directions(ui.dir_n)
+        ctl.edits.compute_directions()
     record(ui, "compute_directions")
     tip("Runs in the background: samples N latents, scores every attribute, fits the SVMs.")
 
@@ -89,23 +90,23 @@ def _sliders(ui: UI, d) -> None:
         imgui.table_next_column()
         imgui.align_text_to_frame_padding()
         if imgui.selectable(f"{short_name(name)}##sel{name}", ed.selected == name)[0]:
-            ctl.select_direction(name)
+            ctl.edits.select_direction(name)
         kind = d.kinds.get(name, "svm")
         tip(f"{name} ({KIND_TITLES.get(kind, kind)}): validation accuracy {d.val_accuracy[name]:.2f}; "
             "click to plot its response curve")
         imgui.table_next_column()
         step = float(ed.steps.get(name, 0.0))
-        r = max(ctl.direction_radius(name), abs(step))  # a typed-in step beyond ±r stays visible
+        r = max(ctl.edits.direction_radius(name), abs(step))  # a typed-in step beyond ±r stays visible
         imgui.set_next_item_width(-1)
         changed, v = imgui.slider_float(f"##step{name}", step, -r, r, "%+.2f")
         record(ui, f"edit_{name}")
         tip(step_tooltip(kind, r))
         if changed:
-            ctl.set_edit_step(name, v)
+            ctl.edits.set_step(name, v)
         if imgui.is_item_clicked(imgui.MouseButton_.right):
-            ctl.set_edit_step(name, 0.0)
+            ctl.edits.set_step(name, 0.0)
         imgui.table_next_column()
-        sc = ctl.live_score(name)
+        sc = ctl.edits.live_score(name)
         imgui.align_text_to_frame_padding()
         imgui.text("—" if sc is None else f"{sc:.2f}")
         tip(f"live {d.attrs[name]} of the shown motion")
@@ -117,24 +118,24 @@ def _curve(ui: UI, d) -> None:
     name = ed.selected
     if name not in d.names:
         return
-    r = ctl.direction_radius(name)
+    r = ctl.edits.direction_radius(name)
     imgui.text(f"{short_name(name)}: score vs step")
     sug = d.suggested_slots.get(name)
     if sug is not None and list(ctl.state.edit.slots or []) != list(sug):
         imgui.same_line()
         if imgui.small_button(f"use slots {sug[0]}..{sug[1]}"):
-            ctl.set_edit_slots(*sug)
+            ctl.edits.set_slots(*sug)
         record(ui, "edit_suggested_slots")
         tip("The W+ slot range on which this direction edits most cleanly (chosen by `modi directions --check`).")
-    cv = ctl.curve
+    cv = ctl.edits.curve
     h = ui.font_px * 4.2
-    if cv is None or cv["name"] != name:
+    if cv is None or cv.name != name:
         imgui.dummy(imgui.ImVec2(-1, h))
         a = imgui.get_item_rect_min()
         imgui.get_window_draw_list().add_text(imgui.ImVec2(a.x + 6, a.y + h / 2 - ui.font_px / 2), 0xFF999999,
                                               "computing the response curve ...")
         return
-    s = np.asarray(cv["scores"], np.float32)
+    s = np.asarray(cv.scores, np.float32)
     lo, hi = float(s.min()), float(s.max())
     pad = max(hi - lo, 1e-6) * 0.15
     imgui.plot_lines("##curve", s, 0, None, lo - pad, hi + pad, imgui.ImVec2(-1, h))
@@ -147,16 +148,16 @@ def _curve(ui: UI, d) -> None:
     u = (step + r) / (2 * r) if r > 0 else 0.5
     x = x0 + fp.x + float(np.clip(u, 0, 1)) * (x1 - x0 - 2 * fp.x)
     dl.add_line(imgui.ImVec2(x, y0 + 2), imgui.ImVec2(x, y1 - 2), 0xFF40C0FF, 1.5)  # the current step
-    sc = ctl.live_score(name)
+    sc = ctl.edits.live_score(name)
     if sc is not None and hi + pad > lo - pad:
         v = (sc - (lo - pad)) / (hi - lo + 2 * pad)
         y = y1 - fp.y - float(np.clip(v, 0, 1)) * (y1 - y0 - 2 * fp.y)
         dl.add_circle_filled(imgui.ImVec2(x, y), 3.5, 0xFF40C0FF)
     if imgui.is_item_hovered():
         k = int(np.clip(round((imgui.get_io().mouse_pos.x - x0) / max(x1 - x0, 1) * (len(s) - 1)), 0, len(s) - 1))
-        imgui.set_tooltip(f"step {cv['alphas'][k]:+.2f}: {cv['attr']} {s[k]:.3f}\n"
-                          f"(slots {cv['slots'][0]}..{cv['slots'][1]}, the other edits kept)")
-    dim(f"{-r:+.2f}      step      {r:+.2f}   ·   {cv['attr']} {lo:.2f} .. {hi:.2f}")
+        imgui.set_tooltip(f"step {cv.alphas[k]:+.2f}: {cv.attr} {s[k]:.3f}\n"
+                          f"(slots {cv.slots[0]}..{cv.slots[1]}, the other edits kept)")
+    dim(f"{-r:+.2f}      step      {r:+.2f}   ·   {cv.attr} {lo:.2f} .. {hi:.2f}")
 
 
 def _diagnostics(ui: UI, d) -> None:
@@ -217,7 +218,7 @@ def _cosine(ui: UI, d) -> None:
 
 def draw(ui: UI) -> None:
     ctl = ui.ctl
-    d = ctl.directions
+    d = ctl.edits.directions
     if ctl.model_info is None:
         dim("no checkpoint loaded")
         return
@@ -226,26 +227,26 @@ def draw(ui: UI) -> None:
         return
     if d.note:
         dim_wrapped(d.note)
-    n = ctl.model_info.n_latent
+    n = ctl.n_latent
     lo, hi = ctl.state.edit.slots or (0, n - 1)
     imgui.set_next_item_width(ui.font_px * 9)
     changed, lo, hi = imgui.drag_int_range2("W+ slots", int(lo), int(hi), 0.1, 0, n - 1, "from %d", "to %d")
     record(ui, "edit_slots")
     tip("Edit only these W+ slots (0 = coarsest: trajectory, tempo; the last = finest: style).")
     if changed:
-        ctl.set_edit_slots(lo, hi)
+        ctl.edits.set_slots(lo, hi)
     imgui.same_line()
     if imgui.small_button("all##slots"):
-        ctl.set_edit_slots(0, n - 1)
+        ctl.edits.set_slots(0, n - 1)
     imgui.same_line()
     if imgui.small_button("reset steps"):
-        ctl.reset_edits()
+        ctl.edits.reset_steps()
     _sliders(ui, d)
     _curve(ui, d)
     _diagnostics(ui, d)
-    if not ctl.directions_pending:
+    if not ctl.edits.directions_pending:
         if imgui.small_button("recompute directions"):
-            ctl.compute_directions(ui.dir_n)
-        tip(f"Fit them again from N = {ui.dir_n} samples (background).")
+            ctl.edits.compute_directions()
+        tip(f"Fit them again from N = {ctl.edits.directions_n} samples (background).")
     else:
         _progress(ui, "directions")

@@ -16,14 +16,14 @@ def draw(ui: UI) -> None:
     prog = ctl.worker.progress.get("import") if ctl.worker is not None else None
     if prog is not None:
         imgui.progress_bar(prog[0], imgui.ImVec2(-1, 0), prog[1][:48] or "importing")
-    elif ctl.import_pending:
+    elif ctl.imports.pending:
         dim("importing ...")
     if im is None:
-        if not ctl.import_pending:
+        if not ctl.imports.pending:
             dim_wrapped("Open a BVH in Files & export, or drop one onto the window.")
         return
     imgui.text_wrapped(im.label)
-    info = ctl.clip_info
+    info = ctl.imports.clip_info
     if info is not None:
         last = info.max_start
         if ui.import_start is None:
@@ -34,30 +34,30 @@ def draw(ui: UI) -> None:
         record(ui, "import_window")
         tip("The 64 frames (30 fps) encoded into W+; applied when you let go.")
         if imgui.is_item_deactivated_after_edit():
-            ctl.set_import_window(min(int(ui.import_start), last))
-        elif not imgui.is_item_active() and not ctl.import_pending:
+            ctl.imports.set_window(min(int(ui.import_start), last))
+        elif not imgui.is_item_active() and not ctl.imports.pending:
             ui.import_start = im.window_start  # follow the state (a loaded file, a finished import)
         imgui.end_disabled()
     for i, (mode, name) in enumerate(MODES):
         if i:
             same_line_if_fits(name)
         if imgui.radio_button(name, im.view_mode == mode):
-            ctl.set_import_view(mode)
+            ctl.imports.set_view(mode)
     tip("The original window beside the reconstruction (ivory), or overlaid on it as cyan sticks drawn on top.")
     showing = ctl.state.latent.w == im.w and ctl.state.view == "single"
     if imgui.small_button("show reconstruction" if not showing else "showing it"):
-        ctl.use_imported("current")
+        ctl.imports.use("current")
     tip("Make the imported W+ the current latent (truncation, edits and crowds apply to it).")
     imgui.same_line()
     if imgui.small_button("= A##imp"):
-        ctl.use_imported("A")
+        ctl.imports.use("A")
     imgui.same_line()
     if imgui.small_button("= B##imp"):
-        ctl.use_imported("B")
+        ctl.imports.use("B")
     imgui.same_line()
     if imgui.small_button("clear##imp"):
-        ctl.clear_import()
-    last = ctl.last_import
+        ctl.imports.clear()
+    last = ctl.imports.last_result
     if last is not None and last.fit is not None and last.info.path == im.path and last.start == im.window_start:
         f = last.fit
         dim_wrapped(f"fit: {f['pose_cm']:.1f} cm pose, {f['global_cm']:.1f} cm with the path, {f['rot_deg']:.1f} deg "

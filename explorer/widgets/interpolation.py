@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from imgui_bundle import imgui
 
+from ..params import INTERP_T, PERIOD_S, SEED
 from .common import UI, dim, record, same_line_if_fits, tip
 
 VIEWS = (("single", "Current"), ("interp", "Interpolate A->B"), ("mix", "Style mix"))
@@ -22,8 +23,8 @@ def _endpoint(ui: UI, which: str) -> None:
     imgui.same_line()
     imgui.set_next_item_width(ui.font_px * 5)
     attr = "seed_a" if which == "A" else "seed_b"
-    _, v = imgui.input_int(f"##seed{which}", getattr(ui, attr), 1, 10)
-    setattr(ui, attr, max(0, v))
+    _, v = imgui.input_int(f"##seed{which}", getattr(ui, attr), *SEED.step)
+    setattr(ui, attr, SEED.clamp(v))
     imgui.same_line()
     if imgui.small_button(f"= seed##{which}"):
         ctl.set_endpoint(which, seed=getattr(ui, attr))
@@ -43,7 +44,7 @@ def draw(ui: UI) -> None:
             same_line_if_fits(name)
         if imgui.radio_button(name, st.view == view):
             ctl.set_view(view)
-    changed, t = imgui.slider_float("t", it.t, 0.0, 1.0, "%.3f")
+    changed, t = imgui.slider_float("t", it.t, *INTERP_T.slider, "%.3f")
     record(ui, "interp_t")
     if changed:
         ctl.set_t(t)
@@ -63,10 +64,10 @@ def draw(ui: UI) -> None:
         ctl.set_pingpong(on)
     imgui.same_line()
     imgui.set_next_item_width(ui.font_px * 6)
-    changed, period = imgui.slider_float("period s", it.period_s, 0.5, 20.0, "%.1f")
+    changed, period = imgui.slider_float("period s", it.period_s, *PERIOD_S.slider, "%.1f")
     if changed:
         ctl.set_pingpong_period(period)
-    n = ctl.model_info.n_latent if ctl.model_info else 14
+    n = ctl.n_latent
     changed, k = imgui.slider_int("crossover", it.crossover, 0, n)
     record(ui, "crossover")
     tip("Style mixing: W+ slots [0, k) (coarse: trajectory, tempo) from A, the rest (fine: style) from B.")

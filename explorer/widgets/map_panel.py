@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 from imgui_bundle import imgui
 
+from ..params import MAP_K, MAP_N
 from ..scene_build import cluster_colors
 from ..state import CLICK_ACTIONS, METHODS
 from .common import UI, dim, record, rgb, tip
@@ -32,14 +33,14 @@ def _controls(ui: UI) -> None:
     imgui.same_line()
     imgui.set_next_item_width(ui.font_px * 6)
     edits = ui.map_edit  # local buffers while typing / dragging; applied on release
-    changed, n = imgui.input_int("N", edits.get("n", m.n), 1024, 4096)
+    changed, n = imgui.input_int("N", edits.get("n", m.n), *MAP_N.step)
     if changed:
-        edits["n"] = int(np.clip(n, 16, 20000))
+        edits["n"] = MAP_N.clamp(n)
     if imgui.is_item_deactivated_after_edit() and "n" in edits:
         ctl.set_map_params(n=edits.pop("n"))
     imgui.same_line()
     imgui.set_next_item_width(ui.font_px * 4)
-    changed, k = imgui.slider_int("k", edits.get("k", m.k), 2, 24)
+    changed, k = imgui.slider_int("k", edits.get("k", m.k), *MAP_K.slider)
     if changed:
         edits["k"] = k
     if imgui.is_item_deactivated_after_edit() and "k" in edits:

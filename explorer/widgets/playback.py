@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from imgui_bundle import imgui
 
+from ..params import SPEED
 from ..scene_build import FPS
 from .common import UI, record, tip
 
@@ -43,7 +44,7 @@ def draw(ui: UI) -> None:
     if ui.wide_timeline:
         imgui.same_line()
     imgui.set_next_item_width(ui.font_px * 7)
-    changed, s = imgui.slider_float("speed", p.speed, 0.1, 3.0, "%.2fx")
+    changed, s = imgui.slider_float("speed", p.speed, *SPEED.slider, "%.2fx")
     if changed:
         ctl.set_speed(s)
     tip("playback speed ([ and ])")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from imgui_bundle import imgui
 
+from ..params import UI_SCALE
 from .common import UI, tip
 
 
@@ -25,7 +26,7 @@ def draw(ui: UI) -> None:
         ctl.set_style(clean_feet=v)
     if ui.pending_scale is None:
         ui.pending_scale = s.ui_scale
-    _, ui.pending_scale = imgui.slider_float("UI scale", ui.pending_scale, 0.75, 2.5, "%.2f")
+    _, ui.pending_scale = imgui.slider_float("UI scale", ui.pending_scale, *UI_SCALE.slider, "%.2f")
     if imgui.is_item_deactivated_after_edit():  # apply on release: fonts change size
         ctl.set_style(ui_scale=round(ui.pending_scale, 2))
         ui.pending_scale = None

@@ -93,13 +93,13 @@ def test_a_zoomed_in_camera_keeps_the_walker_with_follow_and_loses_it_without():
     ctl = Controller(ExplorerState(), worker=None)
     ctl.motion, ctl.aspect = mo, W / H
     ctl.state.camera, ctl.state.playback.frame = dict(st.camera), 40.0
-    before = ctl.camera().target.copy()
-    ctl.zoom(2)
-    assert np.allclose(ctl.camera().target, before, atol=1e-5) and ctl.camera().distance < 3.0
-    ctl.set_follow(False)  # turning follow off (or on) keeps what is on screen right now
-    assert np.allclose(ctl.camera().target, before, atol=1e-5)
+    before = ctl.camera.current().target.copy()
+    ctl.camera.zoom(2)
+    assert np.allclose(ctl.camera.current().target, before, atol=1e-5) and ctl.camera.current().distance < 3.0
+    ctl.camera.set_follow(False)  # turning follow off (or on) keeps what is on screen right now
+    assert np.allclose(ctl.camera.current().target, before, atol=1e-5)
     ctl.set_style(follow=True)
-    assert np.allclose(ctl.camera().target, before, atol=1e-5) and ctl.state.style.follow
+    assert np.allclose(ctl.camera.current().target, before, atol=1e-5) and ctl.state.style.follow
 
 
 @pytest.mark.parametrize("n, min_height", [(16, 0.19), (64, 0.10)])

@@ -156,8 +156,8 @@ def test_the_status_line_says_what_is_shown(ctl, tiny_encoder, tmp_path):
 
     walk = tmp_path / "my walk.bvh"
     walk.write_text(walk_text(n_frames=80, seed=3))
-    ctl.set_import_options(encoder=str(tiny_encoder))
-    ctl.import_bvh(walk)
+    ctl.imports.set_options(encoder=str(tiny_encoder))
+    ctl.imports.import_bvh(walk)
     settle(ctl)
     assert ctl.status.startswith("showing the reconstruction of my walk.bvh [0-63]"), ctl.messages[-4:]
     assert any(m.startswith("imported my walk.bvh") for m in ctl.messages[-4:])
@@ -174,7 +174,7 @@ def test_the_status_line_says_what_is_shown(ctl, tiny_encoder, tmp_path):
     settle(ctl)
     assert ctl.status == "showing seed 5"
     ctl.set_endpoint("A", map_index=i)
-    ctl.use_imported("B")
+    ctl.imports.use("B")
     ctl.set_view("interp")
     settle(ctl)
     assert ctl.status == (f"showing the lerp interpolation from A (map sample {i} (cluster {int(m.labels[i])})) "
@@ -249,8 +249,8 @@ def test_saved_and_loaded_state_renders_the_same_image(ctl, tmp_path, headless):
     ctl.set_crowd(n=3, layout="grid", spacing=1.2)
     ctl.state.playback.frame = 17.0
     settle(ctl)
-    ctl.orbit(25, 10)
-    path = ctl.save_state(tmp_path / "view.json")
+    ctl.camera.orbit(25, 10)
+    path = ctl.files.save_state(tmp_path / "view.json")
     images = []
     for st in (ctl.state.copy(), load_state(path)):
         hs = HeadlessSession(ctl.model_info.path, st)
@@ -265,22 +265,22 @@ def test_export_bvh_of_the_shown_motion(ctl, tmp_path):
 
     ctl.select_map_point(2)
     settle(ctl)
-    ctl.export_bvh(tmp_path / "out" / "motion.bvh")
+    ctl.files.export_bvh(tmp_path / "out" / "motion.bvh")
     settle(ctl)
     data = read_bvh(tmp_path / "out" / "motion.bvh")
     assert data.num_frames == ctl.motion.n_frames and abs(data.fps - 30) < 1e-3
-    ctl.export_bvh(tmp_path / "motion.txt")
+    ctl.files.export_bvh(tmp_path / "motion.txt")
     settle(ctl)
     assert any("needs a .bvh" in e for e in ctl.errors)
 
 
 @pytest.mark.gl
 def test_video_export_runs_in_a_child_process(ctl, tmp_path, need_egl):
-    ctl.export_video(tmp_path / "v.mp4", frames=3, size=(64, 48))
+    ctl.files.export_video(tmp_path / "v.mp4", frames=3, size=(64, 48))
     end = time.monotonic() + 120
-    while ctl._video is not None and time.monotonic() < end:
+    while ctl.files.video is not None and time.monotonic() < end:
         ctl.update(0.0)
         time.sleep(0.05)
     assert (tmp_path / "v.mp4").stat().st_size > 0, ctl.messages[-3:]
-    ctl.export_video(tmp_path / "odd.mp4", frames=3, size=(65, 48))
+    ctl.files.export_video(tmp_path / "odd.mp4", frames=3, size=(65, 48))
     assert any("even" in e for e in ctl.errors) and not (tmp_path / "odd.mp4").exists()

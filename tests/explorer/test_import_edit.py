@@ -79,12 +79,12 @@ def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
     from modi.nn.encoder import invert, load_encoder
 
     model = ctl.session.model
-    ctl.encoder_path = str(tiny_encoder)
-    ctl.import_bvh(walk)
+    ctl.imports.encoder_path = str(tiny_encoder)
+    ctl.imports.import_bvh(walk)
     settle(ctl)
     im = ctl.state.imported
     assert im is not None and im.method == "encoder" and im.window_start == 0 and im.view_mode == "side_by_side"
-    assert ctl.clip_info.n_frames == 100 and ctl.clip_info.max_start == 36
+    assert ctl.imports.clip_info.n_frames == 100 and ctl.imports.clip_info.max_start == 36
     # the current latent is the window's W+, exactly what the encoder gives for that window
     wp = decode_w(ctl.state.latent.w).reshape(model.n_latent, model.latent_dim)
     raw, _, _ = ctl.session.clips.window(model, str(walk), 0)
@@ -93,7 +93,7 @@ def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
     assert ctl.state.psi == 1.0 and np.array_equal(ctl.motion.w_plus[0], wp)
     # the fit readout: G(W+) against the window
     from modi.apps.inversion import pose_errors
-    fit = ctl.last_import.fit
+    fit = ctl.imports.last_result.fit
     want_err = pose_errors(model.synthesize_raw(torch.as_tensor(wp)[None]), torch.as_tensor(raw)[None], model.skeleton)
     assert fit["pose_cm"] == pytest.approx(float(want_err["mpjpe_cm"][0]), rel=1e-6)
     assert fit["global_cm"] == pytest.approx(float(want_err["mpjpe_global_cm"][0]), rel=1e-6)
@@ -108,34 +108,34 @@ def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
     xy = ctl.map_markers()["current"]
     assert xy is not None and all(0 <= v <= 1 for v in xy)
     # another window, then the overlay view
-    ctl.set_import_window(30)
+    ctl.imports.set_window(30)
     settle(ctl)
     assert ctl.state.imported.window_start == 30 and ctl.state.imported.w != im.w
     first = mo.joints[1]
     assert not np.allclose(ctl.motion.joints[1], first)
-    ctl.set_import_window(500)  # clipped to the last full window
+    ctl.imports.set_window(500)  # clipped to the last full window
     settle(ctl)
     assert ctl.state.imported.window_start == 36
-    ctl.set_import_view("overlay")
+    ctl.imports.set_view("overlay")
     settle(ctl)
     assert ctl.motion.roles == ["main", "ghost original"]
     frame, _, _ = build_scene(ctl.state, ctl.motion, ctl.skeleton)
     assert len(frame.joints) == 1 and frame.overlay.shape == (1, len(ctl.skeleton.names), 3) and frame.ghost is None
     # the imported W+ as endpoint A of an interpolation and under a crowd
-    ctl.use_imported("A")
+    ctl.imports.use("A")
     ctl.set_endpoint("B", seed=4)
     ctl.set_view("interp")
     ctl.set_t(0.0)
     settle(ctl)
     np.testing.assert_array_equal(ctl.motion.main_w, decode_w(ctl.state.imported.w).reshape(wp.shape))
-    ctl.use_imported()
+    ctl.imports.use()
     ctl.set_crowd(n=4)
     settle(ctl)
     assert ctl.motion.roles[:4] == ["main", "agent", "agent", "agent"] and ctl.motion.roles[-1] == "ghost original"
     # export: the shown (reconstructed) motion as BVH
     ctl.set_crowd(n=1)
     settle(ctl)
-    ctl.export_bvh(tmp_path / "recon.bvh")
+    ctl.files.export_bvh(tmp_path / "recon.bvh")
     settle(ctl)
     data = read_bvh(tmp_path / "recon.bvh")
     assert data.num_frames == 64 and np.isfinite(data.motion).all(), ctl.messages[-3:]
@@ -144,28 +144,28 @@ def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
 def test_foreign_skeleton_and_bad_files_are_errors_in_the_status(ctl, tmp_path):
     foreign = tmp_path / "foreign.bvh"
     foreign.write_text(walk_text(n_frames=80).replace("LowerArm_L", "ForeArm_L").replace("Toes_R", "ToeBase_R"))
-    ctl.import_bvh(foreign)
+    ctl.imports.import_bvh(foreign)
     settle(ctl)
     assert ctl.status.startswith("error: import:") and "missing" in ctl.status
     assert "LowerArm_L" in ctl.status and "Toes_R" in ctl.status
     assert ctl.state.imported is None and ctl.motion is not None
     for bad, msg in ((tmp_path / "nope.bvh", "no such file"), (tmp_path, "no such file"), ("", "type the path")):
-        ctl.import_bvh(bad)
+        ctl.imports.import_bvh(bad)
         assert msg in ctl.status, ctl.status
     (tmp_path / "x.txt").write_text("HIERARCHY")
-    ctl.import_bvh(tmp_path / "x.txt")
+    ctl.imports.import_bvh(tmp_path / "x.txt")
     assert "not a .bvh" in ctl.status
     broken = tmp_path / "broken.bvh"
     broken.write_text("HIERARCHY\nROOT Hips {\n")
-    ctl.import_bvh(broken)
+    ctl.imports.import_bvh(broken)
     settle(ctl)
     assert ctl.status.startswith("error: import:") and "broken.bvh" in ctl.status
 
 
 def test_without_an_encoder_optimisation_is_used(ctl, walk):
     model = ctl.session.model
-    ctl.opt_steps = 3
-    ctl.import_bvh(walk, window_start=10)
+    ctl.imports.opt_steps = 3
+    ctl.imports.import_bvh(walk, window_start=10)
     settle(ctl)
     im = ctl.state.imported
     assert im.method == "optimisation" and im.window_start == 10, ctl.messages[-3:]
@@ -179,11 +179,11 @@ def test_without_an_encoder_optimisation_is_used(ctl, walk):
 def test_edit_panel_directions_steps_scores_and_curve(edit_ckpt, cache_dir):
     ctl = make_ctl(edit_ckpt)
     try:
-        assert ctl.directions is None and "no directions file" in ctl.directions_note
-        ctl.compute_directions(n=192)
-        assert ctl.directions_pending
+        assert ctl.edits.directions is None and "no directions file" in ctl.edits.directions_note
+        ctl.edits.compute_directions(n=192)
+        assert ctl.edits.directions_pending
         settle(ctl, 120)
-        d = ctl.directions
+        d = ctl.edits.directions
         assert d is not None and d.names and (edit_ckpt.parent / "tiny.directions.safetensors").is_file(), ctl.messages
         assert d.cosine.shape == (len(d.names),) * 2 and np.allclose(np.diag(d.cosine), 1.0)
         assert all(0 <= d.val_accuracy[n] <= 1 for n in d.names)
@@ -192,13 +192,13 @@ def test_edit_panel_directions_steps_scores_and_curve(edit_ckpt, cache_dir):
         ctl.set_psi(0.8)
         settle(ctl)
         base = ctl.motion.w_plus.copy()
-        assert np.isfinite(ctl.live_score(name))
-        ctl.set_edit_step(name, 0.0)
+        assert np.isfinite(ctl.edits.live_score(name))
+        ctl.edits.set_step(name, 0.0)
         settle(ctl)
         assert np.array_equal(ctl.motion.w_plus, base), "step 0 changes nothing"
         s = 0.75
-        ctl.set_edit_slots(2, 5)
-        ctl.set_edit_step(name, s)
+        ctl.edits.set_slots(2, 5)
+        ctl.edits.set_step(name, s)
         settle(ctl)
         moved = ctl.motion.w_plus[0] - base[0]
         np.testing.assert_allclose(moved[2:6], np.broadcast_to(s * n_hat, (4, len(n_hat))), rtol=0, atol=1e-6)
@@ -206,28 +206,28 @@ def test_edit_panel_directions_steps_scores_and_curve(edit_ckpt, cache_dir):
                                                                                          base[0, 6:])
         assert ctl.state.edit.steps == {name: s} and ctl.state.edit.slots == [2, 5]
         # the selected direction's response curve (on the chosen slots), computed in the background
-        ctl.select_direction(name)
+        ctl.edits.select_direction(name)
         settle(ctl)
-        cv = ctl.curve
-        assert cv is not None and cv["name"] == name and len(cv["alphas"]) == 9
-        assert np.all(np.diff(cv["alphas"]) > 0) and np.isfinite(cv["scores"]).all()
-        assert cv["alphas"][0] == pytest.approx(-ctl.direction_radius(name)) and cv["slots"] == [2, 5]
+        cv = ctl.edits.curve
+        assert cv is not None and cv.name == name and len(cv.alphas) == 9
+        assert np.all(np.diff(cv.alphas) > 0) and np.isfinite(cv.scores).all()
+        assert cv.alphas[0] == pytest.approx(-ctl.edits.direction_radius(name)) and cv.slots == [2, 5]
         # its own step does not change the curve (no new job); another direction's does
         ran = len(ctl.worker.ran["curve"])
-        ctl.set_edit_step(name, -0.5)
+        ctl.edits.set_step(name, -0.5)
         settle(ctl)
         assert len(ctl.worker.ran["curve"]) == ran
         if len(d.names) > 1:
-            ctl.set_edit_step(d.names[1], 0.3)
+            ctl.edits.set_step(d.names[1], 0.3)
             settle(ctl)
             assert len(ctl.worker.ran["curve"]) == ran + 1
-        ctl.reset_edits()
+        ctl.edits.reset_steps()
         settle(ctl)
         assert np.array_equal(ctl.motion.w_plus, base)
-        assert ctl.curve["slots"] == [2, 5], "the curve keeps the slot range when nothing is edited"
+        assert ctl.edits.curve.slots == [2, 5], "the curve keeps the slot range when nothing is edited"
         # a new controller finds the directions beside the checkpoint
         c2 = make_ctl(edit_ckpt)
-        assert c2.directions is not None and c2.directions.names == d.names
+        assert c2.edits.directions is not None and c2.edits.directions.names == d.names
         c2.worker.close()
     finally:
         ctl.worker.close()
@@ -240,20 +240,20 @@ def test_state_with_an_imported_clip_and_an_edit_renders_the_same(edit_ckpt, wal
 
     ctl = make_ctl(edit_ckpt)
     try:
-        if ctl.directions is None:
-            ctl.compute_directions(n=192)
+        if ctl.edits.directions is None:
+            ctl.edits.compute_directions(n=192)
             settle(ctl, 120)
-        name = ctl.directions.names[-1]
-        ctl.encoder_path = str(tiny_encoder)
-        ctl.import_bvh(walk, window_start=20)
+        name = ctl.edits.directions.names[-1]
+        ctl.imports.encoder_path = str(tiny_encoder)
+        ctl.imports.import_bvh(walk, window_start=20)
         settle(ctl)
-        ctl.set_edit_step(name, 0.6)
-        ctl.set_edit_slots(0, 3)
+        ctl.edits.set_step(name, 0.6)
+        ctl.edits.set_slots(0, 3)
         ctl.state.playback.frame = 21.0
         settle(ctl)
-        ctl.orbit(20, 5)
+        ctl.camera.orbit(20, 5)
         want = ctl.motion.w_plus.copy()
-        path = ctl.save_state(tmp_path / "imported.json")
+        path = ctl.files.save_state(tmp_path / "imported.json")
         assert ctl.motion.roles == ["main", "original"]
         loaded = load_state(path)
         assert loaded.imported.path == str(walk.resolve()) and loaded.imported.window_start == 20
@@ -267,15 +267,15 @@ def test_state_with_an_imported_clip_and_an_edit_renders_the_same(edit_ckpt, wal
             hs.close()
         assert images[0].std() > 5 and np.array_equal(images[0], images[1])
         # the window's controller loads it too: reconstruction, original and the clip's length
-        ctl.load_state(path)
+        ctl.files.load_state(path)
         settle(ctl)
-        assert ctl.clip_info is not None and ctl.clip_info.n_frames == 100
+        assert ctl.imports.clip_info is not None and ctl.imports.clip_info.n_frames == 100
         np.testing.assert_array_equal(ctl.motion.w_plus, want)
         assert ctl.motion.roles == ["main", "original"]
         # the video export (a headless child process) renders the imported clip too
-        ctl.export_video(tmp_path / "imported.mp4", frames=2, size=(64, 48))
+        ctl.files.export_video(tmp_path / "imported.mp4", frames=2, size=(64, 48))
         end = time.monotonic() + 120
-        while ctl._video is not None and time.monotonic() < end:
+        while ctl.files.video is not None and time.monotonic() < end:
             ctl.update(0.0)
             time.sleep(0.05)
         assert (tmp_path / "imported.mp4").stat().st_size > 0, ctl.messages[-3:]
@@ -396,5 +396,5 @@ def test_response_curve_of_a_w_plus_direction_moves_each_slot_by_its_own_vector(
     w[:, 1:3] += np.linspace(-3.0, 3.0, 5)[:, None, None] * plus[None, 1:3]
     mb = model.synthesize(torch.as_tensor(w))
     expect = score_attributes("hand_height", mb.joints, roles_for(model.skeleton.names), contacts=mb.contacts)
-    np.testing.assert_allclose(cv["scores"], expect, rtol=1e-5, atol=1e-6)
-    assert cv["slots"] == [1, 2] and np.ptp(cv["scores"]) > 0
+    np.testing.assert_allclose(cv.scores, expect, rtol=1e-5, atol=1e-6)
+    assert cv.slots == [1, 2] and np.ptp(cv.scores) > 0

@@ -121,14 +121,14 @@ def test_window_drop_a_bvh_and_edit(tiny_ckpt, tiny_encoder, tmp_path, xvfb_disp
     shots = {k: tmp_path / f"{k}.png" for k in ("side", "edit")}
     script = [
         {"wait": "motion", "timeout": 60}, {"wait": "map_final", "timeout": 60},
-        {"ctl": "set_import_options", "kwargs": {"encoder": str(tiny_encoder)}},
+        {"ctl": "imports.set_options", "kwargs": {"encoder": str(tiny_encoder)}},
         {"drop": [str(walk)]}, {"wait": "import", "timeout": 60}, {"frames": 3},
         {"screenshot": str(shots["side"])},
         {"drop": [str(foreign)]}, {"wait": "idle", "timeout": 60}, {"frames": 2},
         {"drop": [str(tmp_path / "start.json")]}, {"frames": 2},
         {"open": ["Edit (directions)"], "close": ["Truncation", "Interpolation & mixing", "Imported BVH"]},
-        {"ctl": "compute_directions", "args": [160]}, {"wait": "idle", "timeout": 120},
-        {"ctl": "set_edit_step", "args": ["root_speed", 0.5]}, {"ctl": "select_direction", "args": ["root_speed"]},
+        {"ctl": "edits.compute_directions", "args": [160]}, {"wait": "idle", "timeout": 120},
+        {"ctl": "edits.set_step", "args": ["root_speed", 0.5]}, {"ctl": "edits.select_direction", "args": ["root_speed"]},
         {"wait": "idle", "timeout": 60}, {"frames": 3},
         {"screenshot": str(shots["edit"])}, {"save_state": str(tmp_path / "end.json")},
         # the "..." file dialog: the built-in browser opens in the dropped file's folder (no native
