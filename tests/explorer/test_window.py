@@ -17,6 +17,19 @@ REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.gl
 
 
+def run_window(ckpt, tmp_path, display, script, size, timeout=180, **env):
+    """Run ``script`` in a real window under Xvfb, in a child process, from the state in
+    tmp_path/start.json; (the finished process, its test report)."""
+    (tmp_path / "script.json").write_text(json.dumps(script))
+    env = dict(os.environ, DISPLAY=display, MODI_EXPLORER_CACHE=str(tmp_path / "cache"), **env)
+    res = subprocess.run([sys.executable, "-m", "explorer.app", "--ckpt", str(ckpt), "--state",
+                          str(tmp_path / "start.json"), "--size", size, "--test-script", str(tmp_path / "script.json"),
+                          "--test-report", str(tmp_path / "report.json")],
+                         capture_output=True, text=True, cwd=REPO, timeout=timeout, env=env)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return res, json.loads((tmp_path / "report.json").read_text())
+
+
 def test_window_click_drag_screenshot(tiny_ckpt, tmp_path, xvfb_display):
     from PIL import Image
 
@@ -39,14 +52,7 @@ def test_window_click_drag_screenshot(tiny_ckpt, tmp_path, xvfb_display):
         {"save_state": str(tmp_path / "end.json")},
         {"screenshot": str(shot)},
     ]
-    (tmp_path / "script.json").write_text(json.dumps(script))
-    env = dict(os.environ, DISPLAY=xvfb_display, MODI_EXPLORER_CACHE=str(tmp_path / "cache"))
-    res = subprocess.run([sys.executable, "-m", "explorer.app", "--ckpt", str(tiny_ckpt), "--state",
-                          str(tmp_path / "start.json"), "--size", "1024x640", "--test-script",
-                          str(tmp_path / "script.json"), "--test-report", str(tmp_path / "report.json")],
-                         capture_output=True, text=True, cwd=REPO, timeout=180, env=env)
-    assert res.returncode == 0, res.stderr[-3000:]
-    rep = json.loads((tmp_path / "report.json").read_text())
+    res, rep = run_window(tiny_ckpt, tmp_path, xvfb_display, script, "1024x640")
     assert rep["errors"] == [], rep["errors"]
     clicked = next(s for s in rep["steps"] if "click_map_point" in s["step"])
     assert rep["selected"] == clicked["index"] and rep["latent_label"].startswith(f"map #{clicked['index']}")
@@ -89,14 +95,7 @@ def test_window_run_leaves_no_gl_error(tiny_ckpt, tmp_path, xvfb_display):
               {"ctl": "set_style", "kwargs": {"shape": "skinned"}}, {"frames": 3},
               {"ctl": "set_crowd", "kwargs": {"n": 9}}, {"wait": "motion", "timeout": 60}, {"frames": 3},
               {"ctl": "set_style", "kwargs": {"shape": "stick"}}, {"frames": 3}]
-    (tmp_path / "script.json").write_text(json.dumps(script))
-    env = dict(os.environ, DISPLAY=xvfb_display, MODI_EXPLORER_CACHE=str(tmp_path / "cache"))
-    res = subprocess.run([sys.executable, "-m", "explorer.app", "--ckpt", str(tiny_ckpt), "--state",
-                          str(tmp_path / "start.json"), "--size", "800x480", "--test-script",
-                          str(tmp_path / "script.json"), "--test-report", str(tmp_path / "report.json")],
-                         capture_output=True, text=True, cwd=REPO, timeout=180, env=env)
-    assert res.returncode == 0, res.stderr[-3000:]
-    rep = json.loads((tmp_path / "report.json").read_text())
+    res, rep = run_window(tiny_ckpt, tmp_path, xvfb_display, script, "800x480")
     assert rep["errors"] == [] and len(rep["roles"]) == 9, rep
     assert "GL_" not in res.stderr, res.stderr[-2000:]
 
@@ -138,13 +137,7 @@ def test_window_drop_a_bvh_and_edit(tiny_ckpt, tiny_encoder, tmp_path, xvfb_disp
         {"click": "browser_entry_walk2.bvh"}, {"click": "browser_ok"}, {"wait": "import", "timeout": 60},
         {"save_state": str(tmp_path / "end2.json")},
     ]
-    (tmp_path / "script.json").write_text(json.dumps(script))
-    env = dict(os.environ, DISPLAY=xvfb_display, MODI_EXPLORER_CACHE=str(tmp_path / "cache"), MODI_NO_NATIVE_DIALOG="1")
-    res = subprocess.run([sys.executable, "-m", "explorer.app", "--ckpt", str(ckpt), "--state", str(tmp_path / "start.json"),
-                          "--size", "1024x640", "--test-script", str(tmp_path / "script.json"), "--test-report",
-                          str(tmp_path / "report.json")], capture_output=True, text=True, cwd=REPO, timeout=240, env=env)
-    assert res.returncode == 0, res.stderr[-3000:]
-    rep = json.loads((tmp_path / "report.json").read_text())
+    res, rep = run_window(ckpt, tmp_path, xvfb_display, script, "1024x640", timeout=240, MODI_NO_NATIVE_DIALOG="1")
     assert len(rep["errors"]) == 2 and "LowerArm_L" in rep["errors"][0] and "foreign.bvh" in rep["errors"][0], rep
     assert "drop a .bvh" in rep["errors"][1]
     end = json.loads((tmp_path / "end.json").read_text())
