@@ -29,7 +29,8 @@ def scores_path(ckpt) -> Path:
     return p.with_name(p.stem + ".attr_scores.npz")
 
 
-def score_latents(model, w: torch.Tensor, attrs, batch: int = 64, progress=None, cancelled=None) -> dict[str, np.ndarray]:
+def score_latents(model, w: torch.Tensor, attrs, batch: int = 64, progress=None,
+                  cancelled=None) -> dict[str, np.ndarray]:
     """Synthesize W (N, D) in batches and score each attribute -> {attr: (N,) float64}.
 
     ``progress(fraction, message)`` is called between batches; when ``cancelled()`` turns true the
