@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from .intents import Host
 from .render.camera import OrbitCamera
-from .scene_build import camera_for, follow_offset, framing_points, reference_camera
+from .scene_build import FRAME_MARGIN, camera_for, follow_offset, framing_points, reference_camera
 
 
 class CameraIntents:
@@ -40,7 +40,7 @@ class CameraIntents:
         if h.motion is None:
             return
         cam = OrbitCamera.from_dict(h.state.camera) if h.state.camera else OrbitCamera()
-        cam.frame(framing_points(h.state, h.motion), h.aspect, 1.2)
+        cam.frame(framing_points(h.state, h.motion), h.aspect, FRAME_MARGIN)
         h.state.camera = cam.to_dict()
 
     def reset(self) -> None:

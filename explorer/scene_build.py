@@ -65,6 +65,9 @@ def placed_joints(motion: MotionResult) -> np.ndarray:
     return j
 
 
+FRAME_MARGIN = 1.2  # the automatic camera and F leave this much room around what they frame
+
+
 def shown_frames(state: ExplorerState, motion: MotionResult) -> np.ndarray:
     """(T, B): the frame each character shows at every playback frame 0..T-1."""
     t = motion.n_frames
@@ -109,7 +112,7 @@ def auto_camera(state: ExplorerState, motion: MotionResult, aspect: float) -> Or
     crowd = [r for r in motion.roles if r not in GHOST_ROLES and r != "original"]
     if len(crowd) > 1 and not motion.roles[0].startswith("psi="):
         cam.pitch_deg = 32.0
-    cam.frame(framing_points(state, motion), aspect=aspect, margin=1.2)
+    cam.frame(framing_points(state, motion), aspect=aspect, margin=FRAME_MARGIN)
     return cam
 
 

@@ -105,7 +105,7 @@ def find_cycle(g: dict[str, set[str]]) -> list[str] | None:
 def owner(module: str) -> str:
     """The package a module belongs to for the private-name rule: modi.<sub> or explorer."""
     parts = module.split(".")
-    return ".".join(parts[:2]) if parts[0] == "modi" and len(parts) > 2 else parts[0] if parts[0] != "modi" else module
+    return ".".join(parts[:2]) if parts[0] == "modi" else parts[0]
 
 
 def test_import_modi_loads_no_gl_and_no_explorer():

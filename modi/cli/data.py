@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 from modi.cli.options import DEFAULT_DATA, add_quiet, positive_int
 
@@ -34,7 +33,6 @@ def cmd_data_prepare(args) -> int:
     from modi.data.dataset import load_dataset, prepare_dataset
 
     t0 = time.perf_counter()
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     summary = prepare_dataset(args.sources, args.out, workers=args.workers, progress=not args.quiet)
     dt = time.perf_counter() - t0
     for line in summary.lines():

@@ -40,17 +40,12 @@ def _clean_errors(fn):
     return run
 
 
-def _model(args):
-    from modi.model import load_model
-
-    return load_model(args.ckpt)
-
-
 def _load(args, task: str = "none"):
     from modi.io.assets import resolve_encoder
+    from modi.model import load_model
     from modi.nn.encoder import load_encoder, parse_mask
 
-    model = _model(args)
+    model = load_model(args.ckpt)
     enc = load_encoder(resolve_encoder(args.encoder, TASK_MASK.get(task, "none"), ckpt=model.path), model)
     want = TASK_MASK.get(task)
     if want and parse_mask(enc.cfg.mask)[0] != want:

@@ -166,10 +166,10 @@ class Trainer:
         self.dist = Distributed(self.device)
         self.skeleton = ds.skeleton
         train, why = training_windows(ds, self.tcfg.mirror)
-        if why and self.dist.main:
-            print(f"note: training without left/right mirroring: {why}", file=sys.stderr)
         if why:
             self.tcfg = replace(self.tcfg, mirror=False)
+            if self.dist.main:
+                print(f"note: training without left/right mirroring: {why}", file=sys.stderr)
         # a new run normalises with the statistics of what it trains on; a continued one keeps its own
         if saved_norm is not None:
             self.normalizer = saved_norm
