@@ -38,6 +38,18 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return r
 
 
+def runs_of(flags: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) of each run of True in flags (T,) bool."""
+    runs, start = [], None
+    for i, on in enumerate(list(flags) + [False]):
+        if on and start is None:
+            start = i
+        elif not on and start is not None:
+            runs.append((start, i))
+            start = None
+    return runs
+
+
 def contact_targets(foot: np.ndarray, contact: np.ndarray, blend: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """Pinned positions and blend weights for one foot: foot (T, 3), contact (T,) bool.
 
@@ -47,14 +59,7 @@ def contact_targets(foot: np.ndarray, contact: np.ndarray, blend: int = 4) -> tu
     t = len(contact)
     target = foot.copy()
     weight = np.zeros(t)
-    runs, start = [], None
-    for i, on in enumerate(list(contact) + [False]):
-        if on and start is None:
-            start = i
-        elif not on and start is not None:
-            runs.append((start, i))
-            start = None
-    for a, b in runs:
+    for a, b in runs_of(contact):
         pin = foot[a:b].mean(axis=0)
         lo, hi = max(0, a - blend), min(t, b + blend)
         for i in range(lo, hi):
@@ -68,6 +73,45 @@ def contact_targets(foot: np.ndarray, contact: np.ndarray, blend: int = 4) -> tu
                 weight[i] = w
                 target[i] = pin
     return target, weight
+
+
+def heel_off_frame(ankle: np.ndarray, toe: np.ndarray) -> int:
+    """Frame k of one contact run (ankle, toe (n, 3)) that splits it into a heel part [0, k), where
+    the ankle is pinned, and a toe part [k, n), where the toe is: the split whose two pins move the
+    anchors least (squared distances to each part's mean) without a jump at the hand-over (the
+    ankle where the toe pin puts it at frame k against the ankle pin, weighted by n). k = n keeps
+    the ankle throughout."""
+    n = len(ankle)
+
+    def spread(p, lo, hi):
+        return float(((p[lo:hi] - p[lo:hi].mean(axis=0)) ** 2).sum()) if hi > lo else 0.0
+
+    def handover(k):
+        if k in (0, n):
+            return 0.0
+        ankle_from_toe = toe[k:].mean(axis=0) - (toe[k] - ankle[k])
+        return n * float(((ankle_from_toe - ankle[:k].mean(axis=0)) ** 2).sum())
+    costs = np.array([spread(ankle, 0, k) + spread(toe, k, n) + handover(k) for k in range(n + 1)])
+    return n - int(np.argmin(costs[::-1]))  # ties go to the latest split: the ankle stays pinned longest
+
+
+def pinned_ankle_goal(ankle: np.ndarray, toe: np.ndarray, contact: np.ndarray, blend: int = 4) -> np.ndarray:
+    """Where the ankle (T, 3) should be so the foot's planted point stays put while ``contact`` (T,).
+
+    A stance rolls from heel to toe: each contact run pins the ankle until its heel-off frame
+    (``heel_off_frame``) and the toe (T, 3) after it, the ankle following the pinned toe (the foot
+    keeps its global orientation). Outside contact, where two pins' blends overlap, they are averaged.
+    """
+    on_ankle, on_toe = contact.copy(), np.zeros_like(contact)
+    if toe is not ankle:
+        for a, b in runs_of(contact):
+            k = a + heel_off_frame(ankle[a:b], toe[a:b])
+            on_ankle[k:b], on_toe[k:b] = False, True
+    target_a, w_a = contact_targets(ankle, on_ankle, blend)
+    target_t, w_t = contact_targets(toe, on_toe, blend)
+    w_a[on_toe], w_t[on_ankle] = 0.0, 0.0   # in contact, one anchor holds; blends only outside it
+    shift = w_a[:, None] * (target_a - ankle) + w_t[:, None] * (target_t - toe)
+    return ankle + shift / np.maximum(w_a + w_t, 1.0)[:, None]
 
 
 def two_bone_ik(glob_rot: np.ndarray, pos: np.ndarray, chain: tuple[int, int, int], target: np.ndarray) -> None:
@@ -111,8 +155,7 @@ def clean_feet(clip: Clip, skeleton: Skeleton, blend: int = 4, threshold: float 
         hip = int(par[knee])
         if hip < 0:
             continue
-        target, weight = contact_targets(pos[:, ankle], clip.contacts[:, side] > threshold, blend)
-        goal = pos[:, ankle] + weight[:, None] * (target - pos[:, ankle])
+        goal = pinned_ankle_goal(pos[:, ankle], pos[:, skeleton.toes[side]], clip.contacts[:, side] > threshold, blend)
         two_bone_ik(glob, pos, (hip, knee, ankle), goal)
         glob[:, ankle] = original[:, ankle]  # the foot keeps its global orientation
     local = glob.copy()

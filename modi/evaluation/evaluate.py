@@ -28,7 +28,8 @@ SEED_STRIDE = 10_000_000
 class FeatureSet:
     """Per-motion classifier features (N, D), predicted class ids (N,), feet (N, T, 2, 3) metres,
     contacts (N, T, 2) in [0, 1], root (N, T, 3) metres, accel (N,) mean root-relative joint
-    acceleration m/s²; ``labels`` true classifier-label ids (-1 = none) for real data."""
+    acceleration m/s², toes (N, T, 2, 3) metres; ``labels`` true classifier-label ids (-1 = none)
+    for real data."""
 
     feat: np.ndarray
     pred: np.ndarray
@@ -38,6 +39,7 @@ class FeatureSet:
     w: np.ndarray | None = None
     root: np.ndarray | None = None
     accel: np.ndarray | None = None
+    toes: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.feat)
@@ -80,15 +82,15 @@ def real_features(dataset, split: str, clf: Classifier) -> FeatureSet:
     contacts = np.stack([raw[:, j + 1, 0, :], raw[:, j + 2, 0, :]], axis=-1)
     labels = dataset_label_map(dataset, clf)[dataset.labels(split)]
     return FeatureSet(feat, logits.argmax(1), feet, contacts, labels, root=joints[:, :, 0],
-                      accel=M.joint_accel(joints))
+                      accel=M.joint_accel(joints), toes=joints[:, :, list(dataset.skeleton.toes)])
 
 
 def generated_features(model, clf: Classifier, n: int = 2000, seed: int = 0, batch: int = 64,
                        truncation: float = 1.0, keep_w: bool = False) -> FeatureSet:
     """Generate ``n`` motions in batches of ``batch`` and featurise them (predicted contacts)."""
-    feats, preds, feet, contacts, ws, roots, accels = [], [], [], [], [], [], []
+    feats, preds, feet, toes, contacts, ws, roots, accels = [], [], [], [], [], [], [], []
     seeds = seed * SEED_STRIDE + np.arange(n)
-    f = list(model.skeleton.feet)
+    f, toe = list(model.skeleton.feet), list(model.skeleton.toes)
     for i in range(0, n, batch):
         w = model.sample_w(seeds[i:i + batch], truncation)
         mb = model.synthesize(w)
@@ -96,6 +98,7 @@ def generated_features(model, clf: Classifier, n: int = 2000, seed: int = 0, bat
         feats.append(ft)
         preds.append(lg.argmax(1))
         feet.append(mb.joints[:, :, f])
+        toes.append(mb.joints[:, :, toe])
         roots.append(mb.joints[:, :, 0])
         accels.append(M.joint_accel(mb.joints))
         contacts.append(mb.contacts)
@@ -103,7 +106,7 @@ def generated_features(model, clf: Classifier, n: int = 2000, seed: int = 0, bat
             ws.append(w.cpu().numpy())
     cat = np.concatenate
     return FeatureSet(cat(feats), cat(preds), cat(feet), cat(contacts), None, cat(ws) if keep_w else None,
-                      cat(roots), cat(accels))
+                      cat(roots), cat(accels), cat(toes))
 
 
 def compare(ref: FeatureSet, other: FeatureSet, seed: int = 0, kid_subsets: int = 100,
@@ -115,7 +118,7 @@ def compare(ref: FeatureSet, other: FeatureSet, seed: int = 0, kid_subsets: int 
         "fid": M.fid(ref.feat, other.feat), "kid": k_mean, "kid_std": k_std, "precision": prec, "recall": rec,
         "diversity": M.diversity(other.feat, 200, seed=seed),
         "multimodality": M.multimodality(other.feat, other.pred, 20, seed=seed),
-        "foot_skate_cm_s": M.foot_skate(other.feet, other.contacts),
+        "foot_skate_cm_s": M.foot_skate(other.feet, other.contacts, toe_pos=other.toes),
         "root_speed_m_s": M.root_speed(other.root) if other.root is not None else float("nan"),
         "joint_accel_m_s2": float(other.accel.mean()) if other.accel is not None else float("nan"),
         "n": len(other),

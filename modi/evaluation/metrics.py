@@ -180,13 +180,14 @@ def multimodality(feat, labels, n_pairs: int = 20, seed: int = 0) -> float:
 
 
 def foot_skate(foot_pos, contact, fps: float = 30.0, threshold: float = 0.5,
-               horizontal: bool = True) -> float:
+               horizontal: bool = True, toe_pos=None) -> float:
     """Mean foot speed (cm/s) while the foot is labelled in contact.
 
     foot_pos (B, T, F, 3) in metres, Y-up (F = 2 feet); contact (B, T, F) bool or in [0, 1].
     speed(t) = ‖p(t) − p(t−1)‖·fps·100 for t ≥ 1, using only the horizontal (x, z) components
-    when horizontal=True. A (foot, t) pair counts when contact > threshold at BOTH t−1 and t.
-    Returns 0.0 when no pair is in contact.
+    when horizontal=True. With toe_pos (B, T, F, 3) a foot's speed is the slower of its ankle and
+    its toe: the planted point (a stance rolls from heel to toe). A (foot, t) pair counts when
+    contact > threshold at BOTH t−1 and t. Returns 0.0 when no pair is in contact.
     """
     p = np.asarray(foot_pos, dtype=np.float64)
     c = np.asarray(contact, dtype=np.float64)
@@ -195,12 +196,19 @@ def foot_skate(foot_pos, contact, fps: float = 30.0, threshold: float = 0.5,
                         f"got {p.shape} and {c.shape}")
     if p.shape[1] < 2:
         return 0.0
+    speed = _speed(p, fps, horizontal)
+    if toe_pos is not None:
+        speed = np.minimum(speed, _speed(np.asarray(toe_pos, dtype=np.float64).reshape(p.shape), fps, horizontal))
+    on = (c[:, 1:] > threshold) & (c[:, :-1] > threshold)
+    return float(speed[on].mean()) if on.any() else 0.0
+
+
+def _speed(p: np.ndarray, fps: float, horizontal: bool) -> np.ndarray:
+    """(B, T-1, F) cm/s of positions p (B, T, F, 3) metres."""
     v = np.diff(p, axis=1)
     if horizontal:
         v = v[..., [0, 2]]
-    speed = np.linalg.norm(v, axis=-1) * fps * 100.0
-    on = (c[:, 1:] > threshold) & (c[:, :-1] > threshold)
-    return float(speed[on].mean()) if on.any() else 0.0
+    return np.linalg.norm(v, axis=-1) * fps * 100.0
 
 
 def root_speed(root_pos, fps: float = 30.0) -> float:

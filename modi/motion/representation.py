@@ -104,16 +104,24 @@ def clip_fk(quats, root_pos, skeleton: Skeleton) -> torch.Tensor:
     return pos
 
 
-def foot_contacts(quats: np.ndarray, root: np.ndarray, skeleton: Skeleton) -> np.ndarray:
-    """Contact labels (T, 2): foot slow (|p(t+1) - p(t-1)| < 0.05 shin) and near the clip's floor."""
-    feet = clip_fk(quats, root, skeleton).numpy()[:, list(skeleton.feet)]  # (T, 2, 3)
-    shin = skeleton.leg_length()
-    padded = np.concatenate([feet[:1], feet, feet[-1:]], axis=0)
+def planted(pos: np.ndarray, shin: float) -> np.ndarray:
+    """(T, F) bool: joints pos (T, F, 3) that move less than CONTACT_SPEED shins over two frames
+    and are within CONTACT_HEIGHT shins of the floor (5th percentile of the lowest one's height)."""
+    padded = np.concatenate([pos[:1], pos, pos[-1:]], axis=0)
     speed = np.linalg.norm(padded[2:] - padded[:-2], axis=-1)
-    height = feet[..., 1]
+    height = pos[..., 1]
     floor = np.percentile(height.min(axis=1), 5)
-    contact = (speed < CONTACT_SPEED * shin) & (height < floor + CONTACT_HEIGHT * shin)
-    return contact.astype(np.float64)
+    return (speed < CONTACT_SPEED * shin) & (height < floor + CONTACT_HEIGHT * shin)
+
+
+def foot_contacts(quats: np.ndarray, root: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+    """Contact labels (T, 2): the ankle or the toe of each foot is planted (``planted``), so the
+    toe-only frames of a stance, after the heel lifts, count as contact too."""
+    pos = clip_fk(quats, root, skeleton).numpy()
+    shin = skeleton.leg_length()
+    ankle = planted(pos[:, list(skeleton.feet)], shin)
+    toe = planted(pos[:, list(skeleton.toes)], shin)
+    return (ankle | toe).astype(np.float64)
 
 
 def clip_to_representation(clip: Clip) -> np.ndarray:

@@ -81,6 +81,12 @@ class Skeleton:
     def children(self, j: int) -> list[int]:
         return [int(c) for c in np.nonzero(self.parents == j)[0]]
 
+    @property
+    def toes(self) -> tuple[int, int]:
+        """(left, right) toe joints: each foot's first child, else the foot itself."""
+        left, right = (next(iter(self.children(f)), f) for f in self.feet)
+        return left, right
+
     def leg_length(self) -> float:
         """Shin length: the offset of the foot joint (knee to ankle), BVH units, mean of both feet."""
         return float(np.mean([np.linalg.norm(self.offsets[f]) for f in self.feet]))

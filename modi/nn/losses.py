@@ -47,16 +47,25 @@ def contact_probability(motion_raw: torch.Tensor, n_joints: int) -> torch.Tensor
     return soft_contacts(motion_raw[:, n_joints + 1:n_joints + 3, 0, :].transpose(1, 2))
 
 
+def planted_speed(joints: torch.Tensor, skeleton: Skeleton) -> torch.Tensor:
+    """(B, T-1, 2) per-frame displacement of each foot's planted point, the slower of its ankle and
+    its toe, from joints (B, T, J, 3): a stance rolls from heel to toe, and either may be down."""
+    def step(idx):
+        p = joints[:, :, list(idx)]
+        return (p[:, 1:] - p[:, :-1]).norm(dim=-1)
+    return torch.minimum(step(skeleton.feet), step(skeleton.toes))
+
+
 def foot_losses(motion_norm: torch.Tensor, normalizer: Normalizer, skeleton: Skeleton):
     """(foot-skate loss eq. 2, encourage-contact loss eq. 3) for generated normalised motion.
 
     Eq. 2: mean over batch, feet and frames t >= 1 of p_contact(t) * |foot(t) - foot(t-1)|
-    (FK in BVH units). Eq. 3: BCE(p_contact, 1).
+    (FK in BVH units), where a foot moves as the slower of its ankle and its toe (``planted_speed``).
+    Eq. 3: BCE(p_contact, 1).
     """
     raw = normalizer.denormalize(motion_norm)
     joints = representation_to_joints(raw, skeleton)  # (B, T, J, 3)
-    feet = joints[:, :, list(skeleton.feet)]
-    vel = (feet[:, 1:] - feet[:, :-1]).norm(dim=-1)  # (B, T-1, 2)
+    vel = planted_speed(joints, skeleton)  # (B, T-1, 2)
     p = contact_probability(raw, skeleton.num_joints)
     skate = (p[:, 1:] * vel).mean()
     encourage = F.binary_cross_entropy(p.clamp(1e-6, 1 - 1e-6), torch.ones_like(p))
@@ -66,7 +75,6 @@ def foot_losses(motion_norm: torch.Tensor, normalizer: Normalizer, skeleton: Ske
 def foot_skate_per_sample(motion_raw: torch.Tensor, skeleton: Skeleton, fps: float = 30.0) -> torch.Tensor:
     """Mean foot speed (BVH units / s) over frames whose contact probability > 0.5, per sample (B,)."""
     joints = representation_to_joints(motion_raw, skeleton)
-    feet = joints[:, :, list(skeleton.feet)]
-    speed = (feet[:, 1:] - feet[:, :-1]).norm(dim=-1) * fps
+    speed = planted_speed(joints, skeleton) * fps
     on = (contact_probability(motion_raw, skeleton.num_joints)[:, 1:] > 0.5).float()
     return (speed * on).sum((1, 2)) / on.sum((1, 2)).clamp_min(1.0)

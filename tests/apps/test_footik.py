@@ -44,3 +44,36 @@ def test_clean_feet_removes_skate_while_in_contact():
     upper = [sk.names.index(n) for n in ("Spine", "Head", "Hand_L", "Foot_R")]
     np.testing.assert_allclose(after[:, upper], before[:, upper], atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(cleaned.quats, axis=-1), 1.0, atol=1e-9)
+
+
+def rolling_stance(n: int = 20, heel_off: int = 8, drift: float = 0.0):
+    """Ankle and toe (n, 3) of a stance: both flat until ``heel_off``, then the foot rolls about the
+    planted toe (the ankle rises on an arc); ``drift`` (units/frame) slides the whole foot."""
+    toe = np.tile([10.0, 0.0, 0.0], (n, 1))
+    angle = np.clip(np.arange(n) - heel_off + 1, 0, None) * 0.1
+    ankle = toe - 10.0 * np.stack([np.cos(angle), -np.sin(angle), np.zeros(n)], -1)
+    slide = np.arange(n)[:, None] * np.array([drift, 0.0, 0.0])
+    return ankle + slide, toe + slide
+
+
+def test_heel_off_frame_finds_where_the_toe_takes_over():
+    from modi.apps.footik import heel_off_frame
+
+    ankle, toe = rolling_stance(heel_off=8)
+    assert heel_off_frame(ankle, toe) == 7  # the last flat frame: the toe pin puts the ankle right there
+    flat_ankle, flat_toe = rolling_stance(heel_off=99)
+    assert heel_off_frame(flat_ankle, flat_toe) == 20  # never lifts: the ankle holds throughout
+
+
+def test_pinned_goal_keeps_heel_off_and_removes_the_slide():
+    from modi.apps.footik import pinned_ankle_goal
+
+    ankle, toe = rolling_stance(heel_off=8)
+    contact = np.ones(20, bool)
+    np.testing.assert_allclose(pinned_ankle_goal(ankle, toe, contact), ankle, atol=1e-9)  # already planted
+    slid_ankle, slid_toe = rolling_stance(heel_off=8, drift=0.5)
+    goal = pinned_ankle_goal(slid_ankle, slid_toe, contact)
+    goal_toe = goal + (slid_toe - slid_ankle)
+    assert np.ptp(goal[:8], axis=0).max() < 1e-9       # heel part: the ankle is pinned
+    assert np.ptp(goal_toe[8:], axis=0).max() < 1e-9   # toe part: the toe is pinned ...
+    assert goal[-1, 1] - goal[8, 1] > 5.0               # ... and the heel still lifts

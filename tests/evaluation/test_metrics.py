@@ -115,6 +115,18 @@ def test_multimodality_within_label():
     assert np.isnan(multimodality(f[:2], [0, 1]))
 
 
+def test_foot_skate_counts_the_planted_point():
+    t = np.arange(31) / 30.0
+    ankle = np.zeros((1, 31, 1, 3))
+    ankle[0, :, 0, 0] = 0.2 * t        # the heel swings forward at 20 cm/s ...
+    toe = np.zeros((1, 31, 1, 3))
+    toe[0, :, 0, 0] = 0.05 * t         # ... while the toe slides at 5 cm/s: the foot skates 5 cm/s
+    contact = np.ones((1, 31, 1))
+    assert foot_skate(ankle, contact) == pytest.approx(20.0)
+    assert foot_skate(ankle, contact, toe_pos=toe) == pytest.approx(5.0)
+    assert foot_skate(toe, contact, toe_pos=ankle) == pytest.approx(5.0)
+
+
 def test_foot_skate_sliding_and_static():
     t = np.arange(31) / 30.0
     pos = np.zeros((1, 31, 2, 3))

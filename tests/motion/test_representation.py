@@ -83,6 +83,19 @@ def test_contacts_standing_vs_walking():
     assert bvh_to_clip(moving, sk).contacts.mean() < 0.1
 
 
+def test_planted_marks_still_low_joints_only():
+    from modi.motion.representation import planted
+
+    n = 40
+    pos = np.zeros((n, 2, 3))
+    pos[:, 0, 0] = np.arange(n) * 5.0            # slides 5 units a frame (fast for a shin of 40)
+    pos[:, 1, 1] = 30.0                           # still, but 30 units above the other's floor
+    pos[20:, 1, 1] = 0.0                          # ... then it comes down and stays
+    on = planted(pos, shin=40.0)
+    assert not on[:, 0].any()
+    assert not on[:19, 1].any() and on[21:, 1].all()
+
+
 def test_mapping_by_name_absorbs_extra_joints_and_names_missing_ones():
     data = walk_bvh(n_frames=40)
     sk = Skeleton.from_bvh(data)
