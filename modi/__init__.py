@@ -32,6 +32,8 @@ _EXPORTS = {
     "Skeleton": "modi.motion.skeleton", "Clip": "modi.motion.representation",
     "bvh_to_clip": "modi.motion.representation", "clip_to_bvh": "modi.motion.representation",
     "clip_to_representation": "modi.motion.representation", "rebase_window": "modi.motion.representation",
+    "JointMap": "modi.motion.retarget", "map_joints": "modi.motion.retarget", "read_joint_map": "modi.motion.retarget",
+    "retarget_bvh": "modi.motion.retarget",
     # the model
     "Model": "modi.model", "MotionBatch": "modi.model", "load_model": "modi.model",
     "load_encoder": "modi.nn.encoder", "invert": "modi.nn.encoder",

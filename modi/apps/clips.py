@@ -33,11 +33,12 @@ EDGE = 8  # a generated window's last frames drift towards one shared pose (the 
 
 
 # --- clips <-> representation ---------------------------------------------------------------------
-def load_clip(path, model) -> Clip:
-    """BVH -> Clip on the model's skeleton (SkeletonError naming any missing joint)."""
+def load_clip(path, model, mapping=None) -> Clip:
+    """BVH -> Clip on the model's skeleton; another skeleton is retargeted (``mapping``: optional
+    {model joint: file joint} overrides; SkeletonError naming a limb that cannot be mapped)."""
     from modi.motion.representation import bvh_to_clip
 
-    return bvh_to_clip(read_bvh(path), model.skeleton)
+    return bvh_to_clip(read_bvh(path), model.skeleton, mapping)
 
 
 def save_clip(clip: Clip, model, path) -> None:

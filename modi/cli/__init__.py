@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from modi.cli import data, encoder, evaluate, model
+from modi.cli import data, encoder, evaluate, model, retarget
 from modi.cli.options import Parser
 from modi.errors import ModiError
 
@@ -17,7 +17,7 @@ def build_parser() -> Parser:
     parser = Parser(prog="modi", description="MoDi: unconditional motion synthesis and its tools. "
                     "Every command has --help; generators default to the shipped one.")
     sub = parser.add_subparsers(dest="cmd", required=True, metavar="COMMAND", parser_class=Parser)
-    for group in (data, model, encoder, evaluate):
+    for group in (data, model, encoder, evaluate, retarget):
         group.register(sub)
     return parser
 

@@ -19,7 +19,8 @@ import torch
 
 from modi.errors import SkeletonError
 from modi.motion.kinematics import forward_kinematics
-from modi.motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quat, quat_continuity, quat_slerp
+from modi.motion.retarget import JointMap, bvh_globals, map_joints, retarget_bvh
+from modi.motion.rotations import matrix_to_euler, matrix_to_quat, quat_continuity, quat_slerp
 from modi.motion.skeleton import Skeleton
 
 FPS = 30.0
@@ -44,38 +45,33 @@ class Clip:
 
 def _source_globals(data) -> tuple[np.ndarray, np.ndarray]:
     """Global rotations (F, J, 3, 3) and positions (F, J, 3) of every joint of a BVHData."""
-    angles = data.rotations_deg()
-    n_frames, n_joints = angles.shape[:2]
-    local = np.empty((n_frames, n_joints, 3, 3))
-    orders = [data.rotation_order(j) or "XYZ" for j in range(n_joints)]
-    for order in set(orders):
-        idx = [j for j, o in enumerate(orders) if o == order]
-        local[:, idx] = euler_to_matrix(angles[:, idx], order)
-    trans = torch.as_tensor(data.positions())
-    pos, rot = forward_kinematics(torch.as_tensor(local), trans, trans[:, 0], data.parents)
-    return rot.numpy(), pos.numpy()
+    return bvh_globals(data)
 
 
-def bvh_to_clip(data, skeleton: Skeleton) -> Clip:
-    """Convert a parsed BVH to a :class:`Clip` on ``skeleton`` (joints matched by name).
+def bvh_to_clip(data, skeleton: Skeleton, mapping=None) -> Clip:
+    """Convert a parsed BVH to a :class:`Clip` on ``skeleton``.
 
-    Source joints the skeleton lacks are absorbed exactly: each skeleton joint's local rotation
-    is taken relative to its skeleton parent's global rotation. Other frame rates are resampled.
+    A file with every skeleton joint (by name) is copied exactly: source joints the skeleton
+    lacks are absorbed, each skeleton joint's local rotation being taken relative to its skeleton
+    parent's global rotation. Any other file, or one given a ``mapping`` (a
+    :class:`~modi.motion.retarget.JointMap` or {model joint: file joint} overrides), is retargeted
+    (:func:`~modi.motion.retarget.retarget_bvh`; SkeletonError when a limb cannot be mapped).
+    Other frame rates are resampled.
     """
-    index = {n: i for i, n in enumerate(data.names)}
-    missing = [n for n in skeleton.names if n not in index]
-    if missing:
-        raise SkeletonError(f"{data.source}: joints required by the model are missing: {', '.join(missing)}")
+    jm = mapping if isinstance(mapping, JointMap) else map_joints(data, skeleton, mapping)
     if data.num_frames == 0:
         raise SkeletonError(f"{data.source}: the file has no frames")
-    g_rot, g_pos = _source_globals(data)
-    src = [index[n] for n in skeleton.names]
-    rot = g_rot[:, src]
-    local = rot.copy()
-    par = skeleton.parents
-    local[:, 1:] = np.swapaxes(rot[:, par[1:]], -1, -2) @ rot[:, 1:]
-    quats = quat_continuity(matrix_to_quat(local), axis=0)
-    root = g_pos[:, src[0]]
+    if jm.exact:
+        g_rot, g_pos = bvh_globals(data)
+        src = list(jm.source)
+        rot = g_rot[:, src]
+        local = rot.copy()
+        par = skeleton.parents
+        local[:, 1:] = np.swapaxes(rot[:, par[1:]], -1, -2) @ rot[:, 1:]
+        quats = quat_continuity(matrix_to_quat(local), axis=0)
+        root = g_pos[:, src[0]]
+    else:
+        quats, root, _ = retarget_bvh(data, skeleton, jm)
     if abs(data.fps - FPS) > 1e-3:
         quats, root = resample(quats, root, data.fps, FPS)
     contacts = foot_contacts(quats, root, skeleton)
