@@ -118,7 +118,7 @@ def register(sub) -> None:
     adv = p.advanced()
     adv.add_argument("--d-warmup", type=count, default=500,
                      help="with --init-gen: iterations in which the fresh discriminator trains alone")
-    add_intervals(adv, {"ckpt": 2000, "sample": 2000, "log": 10}, resumable=True)
+    add_intervals(adv, {"ckpt": 2000, "snapshot": 1000, "sample": 2000, "log": 10}, resumable=True)
     adv.add_argument("--g-lr", type=positive_float, default=None,
                      help="generator Adam learning rate (default: the run's, 0.002 for a new one)")
     adv.add_argument("--d-lr", type=positive_float, default=None,

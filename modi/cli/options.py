@@ -131,7 +131,8 @@ def add_truncation(p) -> None:
                    help=f"truncation ψ in [{lo:g}, {hi:g}]: 1 none, lower trades diversity for typical motions")
 
 
-INTERVALS = {"ckpt": "checkpoints", "eval": "test-split checks", "sample": "sample sheets", "log": "log lines"}
+INTERVALS = {"ckpt": "checkpoints", "snapshot": "kept generator snapshots in RUN/snapshots, 0 for none",
+             "eval": "test-split checks", "sample": "sample sheets", "log": "log lines"}
 
 
 def add_intervals(group, defaults: dict[str, int], resumable: bool = False) -> None:
@@ -141,7 +142,8 @@ def add_intervals(group, defaults: dict[str, int], resumable: bool = False) -> N
         text = f"iterations between {INTERVALS[key]}"
         if resumable:
             text += f" (default: the run's setting, {default} for a new one)"
-        group.add_argument(f"--{key}-every", type=positive_int, default=None if resumable else default, help=text)
+        kind = count if key == "snapshot" else positive_int
+        group.add_argument(f"--{key}-every", type=kind, default=None if resumable else default, help=text)
 
 
 def add_json(p) -> None:

@@ -5,8 +5,11 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import time
 from pathlib import Path
 from typing import Iterator
+
+PAUSE_ENV = "MODI_TEST_PAUSE_BEFORE_RENAME"  # crash tests only: "NAME:SECONDS", see _test_pause
 
 
 @contextlib.contextmanager
@@ -22,12 +25,21 @@ def atomic_path(path, suffix: str = ".tmp") -> Iterator[Path]:
     os.chmod(tmp, _target_mode(path))  # mkstemp makes 0600; keep the file's mode or honour the umask
     try:
         yield Path(tmp)
+        _test_pause(path)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _test_pause(path: Path) -> None:
+    """With $MODI_TEST_PAUSE_BEFORE_RENAME=NAME:SECONDS, sleep between writing a temp file and renaming
+    it onto a file called NAME: a test kills the process there, mid-write."""
+    name, _, seconds = os.environ.get(PAUSE_ENV, "").rpartition(":")
+    if name and name == path.name:
+        time.sleep(float(seconds))
 
 
 def _target_mode(path: Path) -> int:

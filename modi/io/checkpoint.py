@@ -41,8 +41,10 @@ def load_checkpoint(path, device: str | torch.device = "cpu") -> tuple[dict[str,
         raise CheckpointError(f"{path}: not a MoDi checkpoint (format {header.get('format')!r})")
     try:
         meta = json.loads(header["meta"])
-    except (KeyError, ValueError) as exc:
-        raise CheckpointError(f"{path}: checkpoint metadata is damaged: {exc}") from exc
+    except (KeyError, ValueError, RecursionError) as exc:
+        raise CheckpointError(f"{path}: checkpoint metadata is damaged: {type(exc).__name__}: {exc}") from exc
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{path}: checkpoint metadata is damaged: a JSON {type(meta).__name__}, not an object")
     return tensors, meta
 
 
@@ -100,16 +102,26 @@ def export_generator(src, dst, half: bool = True, extra_meta: dict | None = None
     tensors, meta = load_checkpoint(src)
     if any(k.startswith("enc.") for k in tensors):
         keep, out_meta = dict(tensors), dict(meta)
+        if half:
+            keep = {k: (v.half() if v.is_floating_point() else v) for k, v in keep.items()}
+        out_meta["precision"] = "float16" if half else "float32"
     else:
-        keep = {k: v for k, v in tensors.items() if k.startswith("g_ema.") or k == "w_avg"}
-        if not keep:
+        if not any(k.startswith("g_ema.") for k in tensors):
             raise CheckpointError(f"{src}: holds neither generator (g_ema) nor encoder (enc) weights")
-        out_meta = {k: meta[k] for k in ("config", "skeleton", "normalizer", "iteration", "elapsed_s", "data",
-                                         "n_latent", "train") if k in meta}
-    if half:
-        keep = {k: (v.half() if v.is_floating_point() and k != "w_avg" else v) for k, v in keep.items()}
+        keep, out_meta = generator_export(tensors, meta, half)
     out_meta["exported_from"] = str(src)
-    out_meta["precision"] = "float16" if half else "float32"
     out_meta.update(extra_meta or {})
     save_checkpoint(dst, keep, out_meta)
     return out_meta
+
+
+def generator_export(tensors: dict[str, torch.Tensor], meta: dict, half: bool = True):
+    """(tensors, meta) of an inference checkpoint from a training one's: the EMA generator (fp16
+    when ``half``), w̄ and the metadata a generator needs."""
+    keep = {k: v for k, v in tensors.items() if k.startswith("g_ema.") or k == "w_avg"}
+    if half:
+        keep = {k: (v.half() if v.is_floating_point() and k != "w_avg" else v) for k, v in keep.items()}
+    out_meta = {k: meta[k] for k in ("config", "skeleton", "normalizer", "iteration", "elapsed_s", "data",
+                                     "n_latent", "train") if k in meta}
+    out_meta["precision"] = "float16" if half else "float32"
+    return keep, out_meta

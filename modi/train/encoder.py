@@ -6,7 +6,8 @@ resumed sessions, and the schedule then follows whichever of iterations / time r
 checkpoints, a tqdm bar, RUN/log.jsonl (training rows, ``"kind": "eval"`` rows with the test
 split's MPJPE, ``"kind": "samples"`` rows), RUN/losses.png, RUN/samples/sheet_*.png (input /
 reconstruction row pairs) and Ctrl-C saving a checkpoint. RUN/encoder.safetensors holds the
-weights only (what apps load and what ships as assets/encoder.safetensors).
+weights only (what apps load and what ships as assets/encoder.safetensors). Data-parallel under
+``torchrun`` as ``modi train`` is: every rank trains a shard of each batch, rank 0 writes.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ import torch
 from tqdm import tqdm
 
 from modi.data.dataset import Dataset, load_dataset
-from modi.errors import CheckpointError, DataError
+from modi.errors import CheckpointError, DataError, ModiError
 from modi.io.checkpoint import optimizer_from_flat, optimizer_to_flat, unprefixed
 from modi.model import Model
 from modi.nn.encoder import (
@@ -35,6 +36,7 @@ from modi.nn.encoder import (
     sample_mask,
     save_encoder,
 )
+from modi.train.distributed import Distributed, RanksLost
 from modi.train.gan import resolve_device
 from modi.train.runs import missing_run_error
 
@@ -110,6 +112,11 @@ class EncoderTrainer:
             raise ValueError("an unmasked share needs a mask (e.g. --mask prefix:8-56 --unmasked 0.5)")
         sample_mask(self.ecfg.mask, 1, unmasked=self.ecfg.unmasked)  # and a share outside [0, 1)
         self.device = resolve_device(self.tcfg.device)
+        self.dist = Distributed(self.device)
+        self.device = self.dist.device
+        if self.tcfg.batch % self.dist.world:
+            raise ModiError(f"--batch {self.tcfg.batch} (all ranks together) must be a multiple of the "
+                            f"{self.dist.world} ranks")
         self.model = gen_ckpt if isinstance(gen_ckpt, Model) else Model.load(gen_ckpt, str(self.device))
         if state is not None:
             check_generator(state[1], self.model, ckpt)
@@ -132,6 +139,7 @@ class EncoderTrainer:
             self._restore(*state)
         elif init:  # start from another encoder's weights: fine-tune a plain one for a mask, one
             self.init_report = init_from(self.enc, init, self.model)  # trained for an earlier generator, or widen its head
+        self.dist.broadcast(self.enc)
 
     # --- one iteration ---------------------------------------------------------------------------
     def lr_at(self) -> float:
@@ -145,9 +153,10 @@ class EncoderTrainer:
     def step(self) -> dict:
         c = self.tcfg
         self.enc.train()
-        idx = torch.randint(0, len(self.train), (c.batch,))
+        idx = self.dist.shard(torch.randint(0, len(self.train), (c.batch,)))  # every rank draws the whole batch
         target = self.train[idx.to(self.device)]
-        mask = sample_mask(self.ecfg.mask, c.batch, target.shape[-1], unmasked=self.ecfg.unmasked).to(self.device)
+        mask = sample_mask(self.ecfg.mask, c.batch, target.shape[-1], unmasked=self.ecfg.unmasked)
+        mask = self.dist.shard(mask).to(self.device)
         pred = self.model.G.synthesis(self.enc(target, mask))
         losses = encoder_losses(pred, target, self.model.normalizer, self.model.skeleton, c.weights())
         lr = self.lr_at()
@@ -155,6 +164,7 @@ class EncoderTrainer:
             g["lr"] = lr
         self.opt.zero_grad(set_to_none=True)
         losses["total"].backward()
+        self.dist.average_grads(self.enc)
         self.opt.step()
         self.iteration += 1
         return {"iter": self.iteration, "lr": lr, **{k: float(v.detach()) for k, v in losses.items()}}
@@ -229,24 +239,31 @@ class EncoderTrainer:
     # --- loop ----------------------------------------------------------------------------------
     def run(self) -> None:
         c = self.tcfg
-        self.out.mkdir(parents=True, exist_ok=True)
-        log = open(self.out / "log.jsonl", "a")
+        main = self.dist.main
+        if main:
+            self.out.mkdir(parents=True, exist_ok=True)
+        log = open(self.out / "log.jsonl", "a") if main else None
         stop = {"flag": False}
 
-        def on_sigint(sig, frame):
+        def on_signal(sig, frame):  # Ctrl-C; SIGTERM from a scheduler, or from torchrun when a rank died
             stop["flag"] = True
 
-        old = signal.signal(signal.SIGINT, on_sigint)
+        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         bar = tqdm(total=None if c.minutes is not None else c.iters, initial=self.iteration, unit="it",
-                   disable=not self.progress, dynamic_ncols=True)
+                   disable=not (self.progress and main), dynamic_ncols=True)
         start, start_elapsed = time.perf_counter(), self.elapsed
         last_eval = {}
+        lost = None
         try:
-            while self.iteration < c.iters and not stop["flag"]:
+            while self.iteration < c.iters:
+                # every rank takes the same time (the lr schedule follows it) and stops at the same iteration
+                self.elapsed, flag = self.dist.agree(self.elapsed, stop["flag"])
+                if flag or (c.minutes is not None and self.elapsed > c.minutes * 60):
+                    break
                 logs = self.step()
                 self.elapsed = start_elapsed + time.perf_counter() - start
                 bar.update(1)
-                if self.iteration % c.log_every == 0 or self.iteration == 1:
+                if main and (self.iteration % c.log_every == 0 or self.iteration == 1):
                     log.write(json.dumps(logs | {"elapsed_s": round(self.elapsed, 2)}) + "\n")
                     log.flush()
                     post = {k: f"{logs[k]:.3f}" for k in ("rec", "pos", "contact")}
@@ -255,24 +272,35 @@ class EncoderTrainer:
                     if c.minutes is not None:
                         post["min_left"] = f"{max(0.0, c.minutes - self.elapsed / 60):.1f}"
                     bar.set_postfix(post)
-                if self.iteration % c.eval_every == 0:
+                if main and self.iteration % c.eval_every == 0:
                     last_eval = self.evaluate()
                     log.write(json.dumps(last_eval) + "\n")
                     log.flush()
-                if self.iteration % c.ckpt_every == 0:
+                if main and self.iteration % c.ckpt_every == 0:
                     self.save()
-                if self.iteration % c.sample_every == 0:
+                if main and self.iteration % c.sample_every == 0:
                     self.write_samples()
-                if c.minutes is not None and self.elapsed > c.minutes * 60:
-                    break
+        except RanksLost as exc:  # mid-iteration: keep the last checkpoint
+            lost = exc
         finally:
             bar.close()
-            self.save()
-            final = self.evaluate()
-            log.write(json.dumps(final) + "\n")
-            log.close()
-            self.write_samples()
-            signal.signal(signal.SIGINT, old)
-            if stop["flag"]:
+            if lost is None:
+                self.dist.check_in_sync(self.enc)
+                if main:
+                    self.save()
+                final = self.evaluate()  # every rank: the caller reports it
+                if main:
+                    log.write(json.dumps(final) + "\n")
+                    log.flush()
+                    self.write_samples()
+            if log is not None:
+                log.close()
+            for s, handler in old.items():
+                signal.signal(s, handler)
+            if main and stop["flag"] and lost is None:
                 print(f"interrupted: checkpoint saved at iteration {self.iteration} in {self.out}")
+        if lost is not None:
+            where = (f"the last checkpoint in {self.out} is intact: continue with --resume" if main
+                     else f"the last checkpoint rank 0 wrote is in {self.out}")
+            raise RanksLost(f"{lost}; training stopped at iteration {self.iteration}, {where}") from lost
         self.final_eval = final

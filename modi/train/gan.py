@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import signal
 import sys
 import time
@@ -20,8 +21,9 @@ import torch
 from tqdm import tqdm
 
 from modi.data.dataset import Dataset, load_dataset
-from modi.errors import CheckpointError, SkeletonError
+from modi.errors import CheckpointError, ModiError, SkeletonError
 from modi.io.checkpoint import (
+    generator_export,
     load_checkpoint,
     optimizer_from_flat,
     optimizer_to_flat,
@@ -44,7 +46,7 @@ from modi.nn.losses import (
     r1_penalty,
     soft_contacts,
 )
-from modi.train.distributed import Distributed
+from modi.train.distributed import Distributed, RanksLost
 from modi.train.runs import missing_run_error
 
 
@@ -69,6 +71,7 @@ class TrainConfig:
     g_start: int = 0               # D trains alone before this iteration (a fresh D's warm-up, --init-gen)
     ema_decay: float = 0.5 ** (32 / 10_000)
     ckpt_every: int = 2000
+    snapshot_every: int = 1000     # keep the EMA generator of every this many iterations (0: none)
     sample_every: int = 2000
     log_every: int = 10
     seed: int = 0
@@ -83,7 +86,7 @@ class TrainConfig:
 
 
 RESUME_OVERRIDABLE = ("foot_weight", "foot_start", "foot_ramp", "d_contacts", "g_lr", "d_lr", "ckpt_every",
-                      "sample_every", "log_every", "mirror")
+                      "snapshot_every", "sample_every", "log_every", "mirror")
 MODEL_OVERRIDABLE = ("output_blur",)  # ModelConfig settings a resume may change (no weights depend on them)
 
 
@@ -164,6 +167,10 @@ class Trainer:
         self.tcfg = train_cfg or TrainConfig()
         self.device = resolve_device(self.tcfg.device)
         self.dist = Distributed(self.device)
+        self.device = self.dist.device
+        if self.tcfg.batch % self.dist.world:
+            raise ModiError(f"--batch {self.tcfg.batch} (all ranks together) must be a multiple of the "
+                            f"{self.dist.world} ranks")
         self.skeleton = ds.skeleton
         train, why = training_windows(ds, self.tcfg.mirror)
         if why:
@@ -182,6 +189,9 @@ class Trainer:
         self.G = Generator(self.mcfg, top).to(self.device)
         self.D = Discriminator(self.mcfg, top).to(self.device)
         self.G_ema = copy.deepcopy(self.G).eval().requires_grad_(False)
+        self.group = min(self.tcfg.batch, self.D.stddev_group)  # D's minibatch-stddev group: whole ones per rank
+        while self.tcfg.batch % self.group:
+            self.group -= 1
         g_ratio = self.tcfg.g_reg_every / (self.tcfg.g_reg_every + 1)
         d_ratio = self.tcfg.d_reg_every / (self.tcfg.d_reg_every + 1)
         # foreach: multi-tensor ops, not a per-parameter Python loop (fused=True would be faster but does
@@ -202,17 +212,19 @@ class Trainer:
             self.G.load_state_dict(start.g_state)
             self.G_ema.load_state_dict(start.g_state)
             self.iteration, self.elapsed = start.iteration, start.elapsed
-            torch.manual_seed(self.tcfg.seed + 1000 * self.dist.rank)
+            torch.manual_seed(self.tcfg.seed)  # every rank alike: each draws the global batch and keeps its shard
             self.mean_path = measured_path_length(self.G)
         else:
-            torch.manual_seed(self.tcfg.seed + 1000 * self.dist.rank)
+            torch.manual_seed(self.tcfg.seed)
         self.dist.broadcast(self.G)
         self.dist.broadcast(self.D)
         self.sample_z = torch.randn(8, self.mcfg.latent_dim, generator=torch.Generator().manual_seed(1234))
 
     # --- one iteration ---------------------------------------------------------------------------
-    def _latents(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """W+ (n, L, D) with style mixing (prob ``mixing``), as a leaf usable for path length."""
+    def _latents(self, n: int, group: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+        """W+ (n, L, D) with style mixing (prob ``mixing``), as a leaf usable for path length; under
+        torchrun this rank's shard (``Distributed.shard``) of the n, mapped whole: the path-length
+        penalty's gradient jumps with the last bit of W, so every rank maps what one process would."""
         d = self.mcfg.latent_dim
         z1 = torch.randn(n, d, device=self.device)
         w = self.G.broadcast(self.G.mapping(z1))
@@ -220,10 +232,10 @@ class Trainer:
             z2 = torch.randn(n, d, device=self.device)
             cross = int(torch.randint(1, self.G.n_latent, ()))
             w = self.G.mix(w, self.G.mapping(z2), cross)
-        return w, z1
+        return self.dist.shard(w, group), self.dist.shard(z1, group)
 
     def _real_batch(self) -> torch.Tensor:
-        idx = torch.randint(0, len(self.data), (self.tcfg.batch,))
+        idx = self.dist.shard(torch.randint(0, len(self.data), (self.tcfg.batch,)), self.group)
         return self.data[idx.to(self.device)]
 
     def step(self) -> dict:
@@ -234,7 +246,7 @@ class Trainer:
         self.D.requires_grad_(True)
         real = self._real_batch()
         with torch.no_grad():
-            fake = self.G.synthesis(self._latents(c.batch)[0])
+            fake = self.G.synthesis(self._latents(c.batch, self.group)[0])
         d_loss = d_logistic(self._disc(real), self._disc(fake))
         self.opt_d.zero_grad(set_to_none=True)
         d_loss.backward()
@@ -253,7 +265,7 @@ class Trainer:
         # Generator.
         self.G.requires_grad_(True)
         self.D.requires_grad_(False)
-        fake = self.G.synthesis(self._latents(c.batch)[0])
+        fake = self.G.synthesis(self._latents(c.batch, self.group)[0])
         g_loss = g_nonsaturating(self._disc(fake))
         total = g_loss
         ramp = self.foot_ramp()
@@ -265,11 +277,11 @@ class Trainer:
         total.backward()
         logs["g"] = float(g_loss.detach())
         if it % c.g_reg_every == 0:
-            n = max(1, c.batch // c.path_batch_shrink)
+            n = -(-max(1, c.batch // c.path_batch_shrink) // self.dist.world) * self.dist.world
             w, _ = self._latents(n)
             w = w.detach().requires_grad_(True)
             motion = self.G.synthesis(w)
-            pl, lengths, self.mean_path = path_length_penalty(motion, w, self.mean_path)
+            pl, lengths, self.mean_path = self._path_length(motion, w, n)
             self.mean_path = self.mean_path.detach()
             (c.path_regularize * c.g_reg_every * pl + 0 * motion[0, 0, 0, 0]).backward()
             logs["path"] = float(pl.detach())
@@ -280,6 +292,23 @@ class Trainer:
             torch._foreach_lerp_(list(self.G_ema.parameters()), list(self.G.parameters()), 1.0 - c.ema_decay)
         self.iteration += 1
         return logs
+
+    def _path_length(self, motion: torch.Tensor, w: torch.Tensor, n: int):
+        """``path_length_penalty`` of this rank's shard of n samples; across ranks as one process of
+        n computes it: noise drawn for all n, the running mean fed the mean length of all n."""
+        if self.dist.world == 1:
+            return path_length_penalty(motion, w, self.mean_path)
+        e, t = motion.shape[1], motion.shape[3]
+        # randn_like(motion of all n): in motion's memory layout, which decides where each value lands
+        order = sorted(range(motion.dim()), key=lambda d: -motion.stride(d))  # outermost in memory first
+        full = torch.empty([n if d == 0 else motion.shape[d] for d in order], device=motion.device)
+        full = full.permute(*[order.index(d) for d in range(motion.dim())]).normal_()
+        noise = self.dist.shard(full) / math.sqrt(e * t)
+        (grad,) = torch.autograd.grad((motion * noise).sum(), w, create_graph=True)
+        lengths = torch.sqrt(grad.pow(2).sum(2).mean(1))
+        mean = self.dist.average(lengths.detach().mean())
+        new_mean = self.mean_path + 0.01 * (mean - self.mean_path)  # path_length_penalty's decay
+        return (lengths - new_mean).pow(2).mean(), lengths, new_mean
 
     def _disc(self, motion: torch.Tensor) -> torch.Tensor:
         """D's logits for normalised motion (B, E, K, T), contacts shown as ``d_contacts`` says."""
@@ -305,6 +334,18 @@ class Trainer:
             "normalizer": self.normalizer.to_dict(), "iteration": self.iteration, "elapsed_s": self.elapsed,
             "data": self.data_path, "n_latent": self.G.n_latent,
         }
+
+    def snapshot(self) -> Path:
+        """Keep this iteration's EMA generator (an fp16 export, ~23 MB) as
+        RUN/snapshots/generator_ITER.safetensors, so a long run can be evaluated or shipped from any
+        point of its history."""
+        tensors = prefixed(self.G_ema.state_dict(), "g_ema")
+        tensors["w_avg"] = self.G_ema.mean_latent(4096).cpu()
+        keep, meta = generator_export(tensors, self.checkpoint_meta())
+        path = self.out / "snapshots" / f"generator_{self.iteration:06d}.safetensors"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_checkpoint(path, keep, meta | {"exported_from": str(self.out)})
+        return path
 
     def save(self, path: Path | None = None) -> Path:
         path = path or self.out / "checkpoint.safetensors"
@@ -375,18 +416,23 @@ class Trainer:
             self.out.mkdir(parents=True, exist_ok=True)
         log = open(self.out / "log.jsonl", "a") if main else None
         stop = {"flag": False}
+        saved = self.iteration if self.resumed_meta else None  # iteration of the checkpoint on disk
 
-        def on_sigint(sig, frame):
+        def on_signal(sig, frame):  # Ctrl-C; SIGTERM from a scheduler, or from torchrun when a rank died
             stop["flag"] = True
 
-        old = signal.signal(signal.SIGINT, on_sigint) if main else None
+        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         bar = tqdm(total=c.iters, initial=self.iteration, disable=not (self.progress and main), unit="it",
                    dynamic_ncols=True)
         start, start_elapsed = time.perf_counter(), self.elapsed
+        lost = None
         try:
             if self.iteration == 0 and main:
                 self._report(log, self.write_samples() | {"iter": 0})
-            while self.iteration < c.iters and not stop["flag"]:
+            while self.iteration < c.iters:
+                over = c.minutes is not None and self.elapsed - start_elapsed > c.minutes * 60
+                if self.dist.any(stop["flag"] or over):  # every rank stops at the same iteration
+                    break
                 logs = self.step()
                 self.elapsed = start_elapsed + time.perf_counter() - start
                 bar.update(1)
@@ -397,20 +443,35 @@ class Trainer:
                     bar.set_postfix({k: f"{logs[k]:.3f}" for k in ("d", "g", "foot") if k in logs})
                 if main and self.iteration % c.ckpt_every == 0:
                     self.save()
+                    saved = self.iteration
+                if main and c.snapshot_every and self.iteration % c.snapshot_every == 0:
+                    self.snapshot()
                 if main and self.iteration % c.sample_every == 0:
                     self._report(log, self.write_samples() | {"iter": self.iteration})
-                if c.minutes is not None and self.elapsed - start_elapsed > c.minutes * 60:
-                    break
+        except RanksLost as exc:  # mid-iteration: this rank's state is half a step on, keep the last checkpoint
+            lost = exc
         finally:
             bar.close()
-            self.dist.check_in_sync(self.G)
-            if main:
+            if lost is None:
+                self.dist.check_in_sync(self.G)
+            if main and lost is None:
                 self.save()
                 self._report(log, self.write_samples() | {"iter": self.iteration})
+            if log is not None:
                 log.close()
-                signal.signal(signal.SIGINT, old)
-                if stop["flag"]:
-                    print(f"interrupted: checkpoint saved at iteration {self.iteration} in {self.out}")
+            for s, handler in old.items():
+                signal.signal(s, handler)
+            if main and stop["flag"] and lost is None:
+                print(f"interrupted: checkpoint saved at iteration {self.iteration} in {self.out}")
+        if lost is not None:
+            if not main:
+                where = f"the last checkpoint rank 0 wrote is in {self.out}"
+            elif saved is None:
+                where = "no checkpoint was written yet"
+            else:
+                where = (f"the last checkpoint, {self.out / 'checkpoint.safetensors'} (iteration {saved}), is intact: "
+                         "continue with --resume")
+            raise RanksLost(f"{lost}; training stopped at iteration {self.iteration}, {where}") from lost
 
     def _report(self, log, stats: dict) -> None:
         stats = {"kind": "samples", **stats}

@@ -339,3 +339,18 @@ def test_runs_saved_before_mirroring_resume_without_it_unless_asked(tiny_dataset
     assert Trainer(str(tiny_dataset), str(run), resume=True, progress=False).tcfg.mirror is False
     again = Trainer(str(tiny_dataset), str(run), resume=True, progress=False, overrides={"mirror": True})
     assert again.tcfg.mirror and len(again.data) == 2 * len(load_dataset(tiny_dataset).train)
+
+
+def test_snapshots_keep_the_ema_generator_on_a_schedule(tiny_dataset, tmp_path):
+    torch.set_num_threads(1)
+    tr = small_trainer(tiny_dataset, tmp_path / "run", iters=4, snapshot_every=2)
+    tr.progress = False
+    tr.run()
+    snaps = sorted(p.name for p in (tmp_path / "run" / "snapshots").iterdir())
+    assert snaps == ["generator_000002.safetensors", "generator_000004.safetensors"]
+    snap = Model.load(tmp_path / "run" / "snapshots" / snaps[-1])
+    full = Model.load(tmp_path / "run" / "checkpoint.safetensors")  # the same iteration's G_ema, fp32
+    assert snap.meta["iteration"] == full.meta["iteration"] == 4
+    w = full.sample_w([1, 2])
+    ours, theirs = snap.synthesize(w).joints, full.synthesize(w).joints
+    assert np.abs(ours - theirs).max() < 0.01 * np.abs(theirs).max()  # fp16 weights
