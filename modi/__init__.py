@@ -41,6 +41,7 @@ _EXPORTS = {
     "load_dataset": "modi.data.dataset", "prepare_dataset": "modi.data.dataset",
     # applications
     "generate": "modi.apps.generate", "clean_batch": "modi.apps.footik",
+    "MotionStream": "modi.apps.endless", "seam_jumps": "modi.apps.endless",
     "optimize_wplus": "modi.apps.inversion", "pose_errors": "modi.apps.inversion",
     "pad_rep": "modi.apps.clips", "load_clip": "modi.apps.clips", "save_clip": "modi.apps.clips",
     "invert_clip": "modi.apps.clips", "complete": "modi.apps.clips", "inbetween": "modi.apps.clips",

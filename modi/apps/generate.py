@@ -13,6 +13,9 @@ from modi.io.bvh import write_bvh
 from modi.io.plots import contact_sheet
 from modi.model import Model
 
+FPS = 30.0
+MAX_SECONDS = 3600.0
+
 
 def seeds_for(seed: int, n: int) -> list[int]:
     """n distinct per-motion seeds derived from one run seed (same seed -> same motions)."""
@@ -28,11 +31,29 @@ def sheet_paths(out_dir: Path, n: int, page: int) -> list[Path]:
     return [out_dir / f"contact_sheet_{i + 1:03d}.png" for i in range(pages)]
 
 
+def long_motions(model: Model, w, frames: int, encoder: str | None = None, progress=None):
+    """MotionBatch of ``frames`` frames continuing G(w) (``MotionStream``)."""
+    from modi.apps.endless import MotionStream
+    from modi.io.assets import resolve_encoder
+    from modi.nn.encoder import load_encoder
+
+    enc = load_encoder(resolve_encoder(encoder, ckpt=model.path), model)
+    stream = MotionStream.from_w(model, enc, w)
+    stream.extend_to(frames, progress)
+    raw = model.synthesize_raw(w) if frames <= 64 else stream.raw[..., :frames]
+    return model.decode(raw[..., :frames])
+
+
 def generate(ckpt: str | None, out: str, n: int = 16, seed: int = 0, truncation: float = 1.0,
-             clean_feet: bool = False, model: Model | None = None, sheet_page: int = 16) -> dict:
+             clean_feet: bool = False, model: Model | None = None, sheet_page: int = 16,
+             seconds: float | None = None, encoder: str | None = None, progress=None) -> dict:
     """Sample ``n`` motions into the folder ``out``: one BVH each, motions.npz (seeds, W (n, D), joints
     (n, T, J, 3) metres, contacts (n, T, 2)) and contact sheets of ``sheet_page`` motions each.
+    With ``seconds`` each motion goes on for that long (``modi.apps.endless``, through the
+    ``encoder`` file, default the one for the checkpoint); ``progress(done, total)`` in frames.
     Arguments are checked before anything is loaded or written."""
+    if seconds is not None and not 0 < seconds <= MAX_SECONDS:
+        raise ModiError(f"--seconds: must be in (0, {MAX_SECONDS:g}], got {seconds:g}")
     if n < 1:
         raise ModiError(f"--n: need at least one motion, got {n}")
     if not 0.0 <= truncation <= 2.0:
@@ -44,7 +65,10 @@ def generate(ckpt: str | None, out: str, n: int = 16, seed: int = 0, truncation:
     out_dir.mkdir(parents=True, exist_ok=True)
     seeds = seeds_for(seed, n)
     w = model.sample_w(seeds, truncation)
-    batch = model.synthesize(w)
+    if seconds is None:
+        batch = model.synthesize(w)
+    else:
+        batch = long_motions(model, w, round(seconds * FPS), encoder, progress)
     if clean_feet:
         batch = clean_batch(model, batch)
     for i, s in enumerate(seeds):

@@ -7,6 +7,7 @@ import json
 from modi.cli.options import (
     add_ckpt,
     add_data,
+    add_encoder,
     add_intervals,
     add_json,
     add_quiet,
@@ -65,8 +66,21 @@ def cmd_train(args) -> int:
 def cmd_generate(args) -> int:
     from modi.apps.generate import generate
 
-    out = generate(args.ckpt, args.out, n=args.n, seed=args.seed, truncation=args.truncation,
-                   clean_feet=args.clean_feet, sheet_page=SHEET_PAGE)
+    bar = None
+    if args.seconds is not None:
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(args.seconds * 30), unit="frame", desc="continuing", disable=args.quiet)
+
+    def progress(done, total):
+        bar.update(done - bar.n)
+    try:
+        out = generate(args.ckpt, args.out, n=args.n, seed=args.seed, truncation=args.truncation,
+                       clean_feet=args.clean_feet, sheet_page=SHEET_PAGE, seconds=args.seconds,
+                       encoder=args.encoder, progress=progress if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
     sheets = out["png"] if len(out["png"]) <= 2 else [out["png"][0], "...", out["png"][-1]]
     print(f"wrote {out['n']} motions to {args.out}: BVH files, {out['npz']}, {', '.join(map(str, sheets))}")
     return 0
@@ -75,7 +89,7 @@ def cmd_generate(args) -> int:
 def cmd_bench(args) -> int:
     from modi.evaluation.bench import run_model_bench
 
-    res = run_model_bench(args.ckpt, quick=args.quick)
+    res = run_model_bench(args.ckpt, quick=args.quick, compile=args.compile)
     if args.json:
         print(json.dumps(res))
     else:
@@ -153,6 +167,11 @@ def register(sub) -> None:
     add_seed(p, "run seed (the same seed gives the same motions)")
     add_truncation(p)
     p.add_argument("--clean-feet", action="store_true", help="IK foot clean-up: plant feet while in contact")
+    p.add_argument("--seconds", type=float_in(0.0, 3600.0, lo_open=True), metavar="S",
+                   help="make each motion S seconds long: past the generator's 64 frames (2.1 s) it goes on, "
+                        "each next 0.8 s predicted from the last frames through the encoder (default: 64 frames)")
+    add_encoder(p, "for --seconds: beside --ckpt, $MODI_ENCODER, else the shipped encoder")
+    add_quiet(p)
     p.set_defaults(func=cmd_generate)
 
     p = sub.add_parser("export", help="small inference checkpoint (EMA generator, fp16) from a training run")
@@ -162,9 +181,12 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("bench", help="time generation and a training iteration on this machine",
-                       description="Generator latency and throughput and the cost of one training iteration. "
+                       description="Generator latency and throughput (the training path, g_*, and the fused "
+                                   "inference path, g_fused_*) and the cost of one training iteration. "
                                    "The renderer has its own: python -m explorer.render.bench.")
     p.add_argument("--ckpt", default=None, help="checkpoint to time (default: a fresh model of the default size)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.add_argument("--compile", action="store_true",
+                   help="also time torch.compile of the fused path (g_compile_*; minutes on a small CPU)")
     add_json(p)
     p.set_defaults(func=cmd_bench)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import multiprocessing as mp
 import os
 import re
@@ -287,19 +288,86 @@ class Dataset:
         return self.clip_content[clips] if len(clips) else np.zeros(0, np.int32)
 
 
+_ARRAYS = ("train", "test", "train_clip", "test_clip", "clip_names", "clip_content", "clip_style", "meta")
+
+
+def _oversized_member(path) -> str | None:
+    """The first array whose .npy header claims more bytes than its zip member holds (read before
+    numpy allocates an array of the claimed shape), or None."""
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            with zf.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                if version not in ((1, 0), (2, 0)):
+                    continue  # numpy reports it
+                read = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+                    np.lib.format.read_array_header_2_0
+                shape, _, dtype = read(fh)
+                need = math.prod(shape) * dtype.itemsize
+                if need > info.file_size - fh.tell():
+                    return f"array {info.filename!r} claims {need} bytes, the file holds {info.file_size - fh.tell()}"
+    return None
+
+
+def _layout_problem(arrays: dict, skeleton: Skeleton, normalizer: Normalizer) -> str | None:
+    """What is inconsistent between the arrays, skeleton and statistics of a dataset file, or None."""
+    e = skeleton.num_joints + 3
+    train, test = arrays["train"], arrays["test"]
+    for split, win in (("train", train), ("test", test)):
+        if win.ndim != 4 or win.shape[1:3] != (e, 4) or win.shape[3] != train.shape[-1] \
+                or not np.issubdtype(win.dtype, np.floating):
+            return f"{split} windows must be float (N, {e}, 4, T), got {win.dtype} {win.shape}"
+    names = arrays["clip_names"]
+    if names.ndim != 1 or names.dtype.kind not in "US":
+        return f"clip_names must be a list of names, got {names.dtype} {names.shape}"
+    for key in ("clip_content", "clip_style"):
+        if arrays[key].shape != names.shape or not np.issubdtype(arrays[key].dtype, np.integer):
+            return f"{key} must be {len(names)} integers, got {arrays[key].dtype} {arrays[key].shape}"
+    for split, win in (("train", train), ("test", test)):
+        clips = arrays[f"{split}_clip"]
+        if clips.shape != (len(win),) or not np.issubdtype(clips.dtype, np.integer):
+            return f"{split}_clip must be {len(win)} integers, got {clips.dtype} {clips.shape}"
+        if len(clips) and not (0 <= clips.min() and clips.max() < len(names)):
+            return f"{split}_clip indices outside 0..{len(names) - 1}"
+    for name in ("mean", "std"):
+        if getattr(normalizer, name).shape != (e, 4):
+            return f"normalizer {name} has shape {getattr(normalizer, name).shape}, the skeleton needs ({e}, 4)"
+    return None
+
+
 def load_dataset(path) -> Dataset:
     """Load a file written by :func:`prepare_dataset` (raises DataError with the path on any problem)."""
     try:
+        problem = _oversized_member(path)
+        if problem:
+            raise DataError(f"{path}: not a readable dataset file ({problem})")
         with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            arrays = {k: z[k] for k in z.files if k != "meta"}
+            arrays = {k: z[k] for k in z.files}
+        meta = json.loads(str(arrays["meta"])) if "meta" in arrays else {}
     except FileNotFoundError:
         raise DataError(f"{path}: no such dataset file (create it with `modi data prepare`)") from None
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
-        raise DataError(f"{path}: not a readable dataset file ({exc})") from exc
-    try:
-        return Dataset(arrays["train"], arrays["test"], Skeleton.from_dict(meta["skeleton"]),
-                       Normalizer.from_dict(meta["normalizer"]), meta, arrays["train_clip"], arrays["test_clip"],
-                       arrays["clip_names"], arrays["clip_content"], arrays["clip_style"])
-    except KeyError as exc:
-        raise DataError(f"{path}: dataset file lacks {exc}") from exc
+    except DataError:
+        raise
+    except Exception as exc:  # numpy's zip/.npy parsing raises many types on a damaged file
+        why = " ".join(str(exc).split())[:300]
+        raise DataError(f"{path}: not a readable dataset file ({type(exc).__name__}: {why})") from exc
+    missing = [k for k in _ARRAYS if k not in arrays]
+    if missing:
+        raise DataError(f"{path}: dataset file lacks {', '.join(missing)}")
+    if not isinstance(meta, dict):
+        raise DataError(f"{path}: dataset metadata is not a JSON object")
+    parts = []
+    for key, parse in (("skeleton", Skeleton.from_dict), ("normalizer", Normalizer.from_dict)):
+        if key not in meta:
+            raise DataError(f"{path}: dataset file lacks {key!r}")
+        try:
+            parts.append(parse(meta[key]))
+        except (TypeError, ValueError, AttributeError, LookupError, ArithmeticError, ModiError) as exc:
+            why = " ".join(str(exc).split())[:300]
+            raise DataError(f"{path}: dataset metadata is malformed: {key}: {type(exc).__name__}: {why}") from exc
+    skeleton, normalizer = parts
+    problem = _layout_problem(arrays, skeleton, normalizer)
+    if problem:
+        raise DataError(f"{path}: dataset file is inconsistent: {problem}")
+    return Dataset(arrays["train"], arrays["test"], skeleton, normalizer, meta, arrays["train_clip"],
+                   arrays["test_clip"], arrays["clip_names"], arrays["clip_content"], arrays["clip_style"])

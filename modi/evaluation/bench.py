@@ -39,8 +39,12 @@ def _timed(fn, repeats: int, warmup: int = 2) -> float:
     return float(np.median(times))
 
 
-def run_model_bench(ckpt: str | None = None, quick: bool = False, device: str = "auto", config=None) -> dict:
-    """Times the generator (mapping + synthesis, no grad) and one full training iteration.
+def run_model_bench(ckpt: str | None = None, quick: bool = False, device: str = "auto", config=None,
+                    compile: bool = False) -> dict:
+    """Times the generator (mapping + synthesis, no grad) on the training path (``g_*``) and the
+    fused inference path (``g_fused_*``, with its one-off build ``g_fused_setup_s``), and one full
+    training iteration. ``compile`` also times ``torch.compile`` of the fused path (``g_compile_*``:
+    minutes on a small CPU).
 
     Without ``ckpt`` a default-size model is built on the synthetic humanoid (same skeleton shape
     as the Bandai-Namco data), so the numbers do not depend on any file.
@@ -73,9 +77,34 @@ def run_model_bench(ckpt: str | None = None, quick: bool = False, device: str = 
             sync()
         return run
 
+    t = time.perf_counter()
+    fast = model.fast_generator()
+    setup = time.perf_counter() - t
+
+    def gen_fast(b):
+        z = torch.randn(b, cfg.latent_dim, device=dev)
+
+        def run():
+            fast.synthesis(fast.mapping(z))
+            sync()
+        return run
+
     lat1 = _timed(gen(1), reps * 2)
+    fast1 = _timed(gen_fast(1), reps * 2)
     f16 = _timed(gen(16), reps)
+    fast16 = _timed(gen_fast(16), reps)
     f64 = _timed(gen(64), max(3, reps // 4))
+    fast64 = _timed(gen_fast(64), max(3, reps // 4))
+    compiled = {}
+    if compile:  # one graph per batch size, built by its first call
+        fast.compile()
+        for b, name, n in ((1, "latency_b1", reps * 2), (16, "forward_b16", reps)):
+            run = gen_fast(b)
+            t = time.perf_counter()
+            run()
+            compiled[f"g_compile_b{b}_s"] = time.perf_counter() - t
+            compiled[f"g_compiled_{name}_ms"] = _timed(run, n) * 1000
+        fast.compile(enabled=False)
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(ds, tmp, cfg, TrainConfig(batch=16, device=str(dev)), progress=False)
         for _ in range(2):
@@ -93,6 +122,11 @@ def run_model_bench(ckpt: str | None = None, quick: bool = False, device: str = 
         "g_latency_b1_ms": lat1 * 1000,
         "g_forward_b16_ms": f16 * 1000,
         "g_throughput_b64_per_s": 64 / f64,
+        "g_fused_setup_s": setup,
+        "g_fused_latency_b1_ms": fast1 * 1000,
+        "g_fused_forward_b16_ms": fast16 * 1000,
+        "g_fused_throughput_b64_per_s": 64 / fast64,
+        **compiled,
         "train_iter_b16_s": it_s,
         "train_iters_per_hour": 3600 / it_s,
         "peak_rss_mb": peak,

@@ -360,6 +360,9 @@ def _parse_text(text: str, src: str, max_frames: int | None) -> BVHData:
     if not np.isfinite(frame_time) or frame_time <= 0:
         raise BVHError(f"{src}:{i + 1}: frame time must be positive and finite, "
                        f"got {_show(time_text)}")
+    if not np.isfinite(1.0 / frame_time):
+        raise BVHError(f"{src}:{i + 1}: frame time {_show(time_text)} is too small (the frame rate "
+                       "would be infinite)")
     nch = sum(len(c) for c in channels)
     motion = parse_motion(lines, i + 1, declared, nch, src, max_frames, i + 1,
                            lambda col: channel_label(channels, names, col))

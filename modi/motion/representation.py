@@ -73,9 +73,26 @@ def bvh_to_clip(data, skeleton: Skeleton, mapping=None) -> Clip:
     else:
         quats, root, _ = retarget_bvh(data, skeleton, jm)
     if abs(data.fps - FPS) > 1e-3:
+        check_resampled_length(data)
         quats, root = resample(quats, root, data.fps, FPS)
     contacts = foot_contacts(quats, root, skeleton)
     return Clip(quats.astype(np.float64), root.astype(np.float64), contacts)
+
+
+MAX_SECONDS = 3600.0  # of motion read from one file (the 30 fps copy is allocated from the header's numbers)
+MIN_FPS = 7.5         # at most 4 output frames per input frame
+
+
+def check_resampled_length(data) -> None:
+    """SkeletonError naming the file when its frame rate is under MIN_FPS or its frames last over
+    an hour: a damaged header, and the 30 fps copy would be allocated from it."""
+    duration = (data.num_frames - 1) / data.fps
+    if not data.fps >= MIN_FPS:
+        raise SkeletonError(f"{data.source}: Frame Time {1 / data.fps:g} s is {data.fps:g} fps, under "
+                            f"{MIN_FPS:g}: is the header right?")
+    if not duration <= MAX_SECONDS:
+        raise SkeletonError(f"{data.source}: {data.num_frames} frames at {data.fps:g} fps last {duration:g} s, "
+                            f"more than {MAX_SECONDS / 3600:g} hour: split the file or check its Frame Time")
 
 
 def resample(quats: np.ndarray, root: np.ndarray, fps_in: float, fps_out: float):

@@ -73,6 +73,17 @@ def test_other_frame_rates_are_resampled_to_30fps():
     assert err < 0.1
 
 
+def test_implausible_frame_times_are_refused_before_resampling():
+    slow = walk_bvh(n_frames=64)
+    slow.frame_time = 30.0  # 64 frames over half an hour: would resample to 56,701 frames
+    sk = Skeleton.from_bvh(walk_bvh(n_frames=8))
+    with pytest.raises(SkeletonError, match="under 7.5"):
+        bvh_to_clip(slow, sk)
+    long = walk_bvh(n_frames=64, fps=7.5)
+    long.frame_time = 1 / 7.5
+    assert bvh_to_clip(long, sk).num_frames == 253  # 8.4 s: upsampled, allowed
+
+
 def test_contacts_standing_vs_walking():
     data = walk_bvh(n_frames=64)
     data.motion[:] = data.motion[:1]  # freeze: both feet planted
