@@ -85,6 +85,7 @@ class App:
 
         self.view = ViewTarget(self.ctx)
         self._gl_errors: set = set()
+        self._undrawable = None  # the motion the scene could not draw (its error shown once)
         self.t_start, self.t_start_epoch = time.perf_counter(), time.time()
         self._last = self.t_start
         self.frame_times: list[float] = []
@@ -158,8 +159,16 @@ class App:
         self.ui_renderer.render(imgui.get_draw_data(), {"Latent map": self._map_key})
         if "screenshot" in ui.requests:
             ui.requests.discard("screenshot")
-            self.screenshot(self.shot_path or ui.paths["screenshot"])
-            self.shot_path = None
+            path, self.shot_path = self.shot_path or ui.paths["screenshot"], None
+            from .file_intents import write_problem
+
+            why = write_problem(path)
+            try:
+                if why:
+                    raise ModiError(f"{path}: {why}")
+                self.screenshot(path)
+            except (ModiError, OSError) as exc:  # an unwritable path: the window keeps running
+                self.ctl.error(f"could not save the screenshot: {exc}")
         glfw.swap_buffers(self.window)
         if self.pace and self.worker.busy("motion"):
             # leave the CPU (and the GIL) to the generator while a motion is being made, down
@@ -247,13 +256,8 @@ class App:
         if ctl.map is None:
             self._map_key = None
             return None
-        from .scene_build import cluster_colors
-
         m = ctl.map
-        if ctl.map_stage == "pca":
-            colors = None
-        else:
-            colors = cluster_colors(int(m.labels.max()) + 1)[m.labels]
+        colors, colour_key = ctl.map_point_colours()  # the chosen colouring (None: grey PCA preview)
         mk = ctl.map_markers()
         ms = ctl.state.map
         if ms.cluster is not None and colors is not None:  # playing a cluster: dim the others
@@ -262,7 +266,7 @@ class App:
         hl = [ms.hovered] if ms.hovered is not None else None
         size_px = float(max(2.0, min(6.0, 2.4 * side / max(len(m.w), 1) ** 0.5)))
         path = None if mk["path"] is None else np.asarray(mk["path"]).tobytes()
-        key = (id(m), ctl.map_stage, mk["current"], mk["a"], mk["b"], path, ms.cluster, ms.hovered, side)
+        key = (id(m), ctl.map_stage, colour_key, mk["current"], mk["a"], mk["b"], path, ms.cluster, ms.hovered, side)
         if key == self._map_key:
             return self.map_renderer.texture.glo  # unchanged: keep last frame's picture
         self._map_key = key
@@ -292,11 +296,19 @@ class App:
         self.view_size = (w, h)
         self.view.use(w, h)
         labels = []
+        drawn = False
         if ctl.motion is not None and ctl.skeleton is not None:
-            frame, cam, labels = build_scene(ctl.state, ctl.motion, ctl.skeleton, aspect=w / h)
-            self.scene.draw(frame, cam, w, h)
-            self.last_camera, self.last_labels = cam, labels
-        else:
+            try:
+                frame, cam, labels = build_scene(ctl.state, ctl.motion, ctl.skeleton, aspect=w / h)
+                self.scene.draw(frame, cam, w, h)
+                self.last_camera, self.last_labels, drawn = cam, labels, True
+            except ModiError as exc:  # e.g. NaN joints from a damaged checkpoint: say so once, keep running
+                labels = []
+                if self._undrawable is not ctl.motion:
+                    self._undrawable = ctl.motion
+                    name = Path(ctl.model_info.path).name if ctl.model_info else "the checkpoint"
+                    ctl.error(f"cannot draw the motion of {name}: {exc}")
+        if not drawn:
             self.ctx.clear(0.55, 0.62, 0.72, 1.0)
         err = self.ctx.error  # also clears the flag, which PyOpenGL (imgui) would raise on
         if err != "GL_NO_ERROR" and err not in self._gl_errors:

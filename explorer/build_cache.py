@@ -30,17 +30,20 @@ def main(argv=None) -> int:
     from modi import Model, resolve_checkpoint
 
     from .jobs import Session
+    from .requests import MapRequest
 
     p = argparse.ArgumentParser(prog="python -m explorer.build_cache", description=__doc__)
     p.add_argument("--ckpt", default=None)
     p.add_argument("--n", type=int, default=4096)
     p.add_argument("--method", choices=["umap", "tsne", "pca"], default="umap")
     p.add_argument("--k", type=int, default=8)
+    p.add_argument("--space", choices=["w", "classifier", "attributes"], default="w",
+                   help="what the map embeds: W, or what the motions do (classifier features, attribute scores)")
     args = p.parse_args(argv)
     try:
         t = time.perf_counter()
         session = Session(Model.load(resolve_checkpoint(args.ckpt)), embed_server=False)
-        res = session.build_map({"n": args.n, "method": args.method, "k": args.k}, _Ctx())
+        res = session.build_map(MapRequest(args.n, args.method, args.k, args.space), _Ctx())
         print(f"map cache ({args.method}, n={args.n}, k={args.k}) in {res.cache_path or '?'} "
               f"after {time.perf_counter() - t:.1f} s{' (already cached)' if res.from_cache else ''}")
     except ModiError as exc:

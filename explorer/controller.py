@@ -20,6 +20,7 @@ from modi import ModiError
 from . import mapgeo
 from . import params as P
 from .camera_intents import CameraIntents
+from .continuous import ContinuousPlayback
 from .edit_intents import EditIntents
 from .file_intents import FileIntents
 from .import_intents import ImportIntents
@@ -73,6 +74,7 @@ class Controller:
         self.model_info: ModelInfo | None = None
         self.skeleton: Skeleton | None = None
         self.motion: MotionResult | None = None  # the shown motion
+        self.stream = ContinuousPlayback(self)
         self.map: MapData | None = None
         self.map_stage = ""  # '', 'pca', 'clusters', 'final'
         self.map_from_cache = False
@@ -128,6 +130,7 @@ class Controller:
             for r in self.worker.poll():
                 self._on_result(r)
         self._advance(dt)
+        self.stream.request()
         self.files.poll_video()
         self.imports.request_clip_info()
         self.request_motion()
@@ -137,6 +140,8 @@ class Controller:
         if r.kind == "load":
             if r.error:
                 self.error(r.error)
+                if self.model_info is not None:  # the previous model still runs: the state names it again
+                    self.state.checkpoint, self.state.checkpoint_hash = self.model_info.path, self.model_info.hash
                 return
             info = r.value
             old = self.state.checkpoint_hash
@@ -162,6 +167,7 @@ class Controller:
                     self._shown_version = max(self._shown_version, r.version)  # nothing newer is coming
             elif r.version > self._shown_version:
                 self.motion, self._shown_version = r.value, r.version
+                self.stream.reset(r.value)
                 for n in r.value.notes:
                     self.note(n)
                 self._note_shown(r.version)
@@ -174,9 +180,12 @@ class Controller:
                 return
             self.map, self.map_stage, self.map_from_cache = r.value.data, r.value.stage, r.value.from_cache
             self._geo.set_map(self.map)
+            self._on_map_motion(r.value)
             if r.stage == "final":
                 src = "from cache" if r.value.from_cache else "computed"
                 self.note(f"map: {self.map.method} of {len(self.map.w)} latents {src} in {r.seconds:.1f} s")
+        elif r.kind == "extend":
+            self.stream.on_result(r)
         elif r.kind == "export":
             self.error(r.error) if r.error else self.note(f"exported {r.value}")
         elif r.kind == "import":
@@ -209,7 +218,7 @@ class Controller:
 
     def request_map(self, force: bool = False) -> None:
         m = self.state.map
-        req = MapRequest(m.n, m.method, m.k)
+        req = MapRequest(m.n, m.method, m.k, m.space)
         if not self.want_map or self.worker is None or self.model_info is None or (
                 req == self._map_request and not force):
             return
@@ -247,6 +256,9 @@ class Controller:
             return
         n = self.n_frames
         f = p.frame + dt * FPS * p.speed
+        if self.stream.active():
+            p.frame = self.stream.hold_frame(f, dt)
+            return
         if f >= n:
             if p.loop:
                 f %= n
@@ -265,7 +277,8 @@ class Controller:
         p = self.state.playback
         p.playing = False
         f = int(np.floor(p.frame)) + int(delta)
-        p.frame = float(f % self.n_frames if p.loop else P.FRAME.clamp(f, hi=self.n_frames - 1))
+        wrap = p.loop and not self.stream.active()
+        p.frame = float(f % self.n_frames if wrap else P.FRAME.clamp(f, hi=self.n_frames - 1))
 
     def scrub(self, f: float) -> None:
         """Timeline drag: pause and show frame f."""
@@ -280,6 +293,15 @@ class Controller:
 
     def set_loop(self, on: bool) -> None:
         self.state.playback.loop = bool(on)
+
+    def set_continuous(self, on: bool) -> None:
+        """Endless motion on or off; turned off, the motion loops (or stops) within its window."""
+        p = self.state.playback
+        p.continuous = bool(on)
+        if self.motion is not None:
+            self.motion.endless = False  # until the motion comes again: its window, a fresh stream
+            self.refresh_motion()
+            p.frame = float(min(p.frame, self.motion.n_frames - 1, 63))
 
     # ------------------------------------------------------------------ latents
     def mark_click(self) -> None:
@@ -464,6 +486,76 @@ class Controller:
         if len(members):
             m.cluster_pos = (m.cluster_pos + 1) % len(members)
             self.select_map_point(int(members[m.cluster_pos]), stop_cluster=False)
+
+    # ------------------------------------------------------------------ map colouring and space
+    map_motion = None  # explorer.map_colours.MapMotion of the map's samples (None until measured)
+    map_motion_pending = False  # the map job is synthesising and classifying them
+    map_nmi: dict | None = None  # space -> NMI of its K-means clusters with the predicted actions
+    _colouring = None  # (inputs, Colouring) of the last map_colouring()
+    _colouring_version = 0  # +1 for every new Colouring
+
+    def _on_map_motion(self, res) -> None:
+        """Keep the samples' motion measurements while they still describe the shown map."""
+        if res.motion is not None:
+            self.map_motion = res.motion
+        elif self.map_motion is not None and (self.map_motion.n != len(self.map.w) or self.model_info is None
+                                              or self.map_motion.ckpt_hash != self.model_info.hash):
+            self.map_motion = None
+        self.map_motion_pending = bool(res.motion_pending)
+        if res.nmi or res.motion is not None:
+            self.map_nmi = dict(res.nmi)
+
+    def set_map_colouring(self, mode: str, attribute: str | None = None) -> None:
+        """Colour the map by 'cluster', 'attribute' (``attribute``: a score name) or 'action'; a pure
+        recolour (no job)."""
+        trial = self.state.copy()
+        trial.map.colour = mode
+        if attribute is not None:
+            trial.map.colour_attribute = attribute
+        try:
+            validate(trial)
+        except StateError as exc:
+            self.error(str(exc))
+            return
+        self.state.map.colour, self.state.map.colour_attribute = trial.map.colour, trial.map.colour_attribute
+
+    def set_map_space(self, space: str) -> None:
+        """Build the map on 'w', 'classifier' (the classifier's features of the motions) or 'attributes'."""
+        mm = self.map_motion
+        if space == "classifier" and mm is not None and not mm.has_actions:
+            self.error(f"no map of classifier features: {mm.note or 'no classifier'}")
+            return
+        trial = self.state.copy()
+        trial.map.space = space
+        try:
+            validate(trial)
+        except StateError as exc:
+            self.error(str(exc))
+            return
+        self.state.map.space = space
+        self.request_map()
+
+    def map_colouring(self):
+        """The shown map's Colouring (colours, legend, cluster labels) for the state's choice; cached."""
+        from modi import ATTRIBUTE_ALIASES
+
+        from .map_colours import colouring
+
+        if self.map is None:
+            return None
+        m = self.state.map
+        attr = ATTRIBUTE_ALIASES.get(m.colour_attribute, m.colour_attribute)
+        inputs = (self.map, self.map_motion, self.map_stage != "pca", m.colour, attr)
+        last = self._colouring
+        if last is None or any(x is not y and x != y for x, y in zip(last[0], inputs)):
+            self._colouring = (inputs, colouring(self.map, self.map_motion, m.colour, attr, inputs[2]))
+            self._colouring_version += 1
+        return self._colouring[1]
+
+    def map_point_colours(self):
+        """(colors (N, 3) or None, version): what the map texture draws and a number that changes with it."""
+        col = self.map_colouring()
+        return (None, None) if col is None else (col.colors, self._colouring_version)
 
     # ------------------------------------------------------------------ map geometry (markers)
     def map_markers(self) -> dict:

@@ -16,6 +16,17 @@ from .state import load_state, save_state
 from .video_job import VideoJob, start_video
 
 
+def write_problem(path) -> str | None:
+    """Why ``path`` cannot be written, seen before trying: it is a folder, or a folder above it is a file."""
+    p = Path(path).expanduser()
+    if p.is_dir():
+        return "it is a folder"
+    for parent in p.parents:
+        if parent.exists():
+            return None if parent.is_dir() else f"{parent.name} is a file, not a folder"
+    return None
+
+
 class FileIntents:
     def __init__(self, host: Host, imports: ImportIntents, edits: EditIntents):
         self.host = host
@@ -24,10 +35,17 @@ class FileIntents:
 
     def save_state(self, path) -> Path | None:
         h = self.host
+        why = write_problem(path)
+        if why:
+            h.error(f"could not save the state to {path}: {why}")
+            return None
         try:
             out = save_state(h.state, path)
-        except (ModiError, OSError) as exc:
+        except ModiError as exc:
             h.error(f"could not save the state: {exc}")
+            return None
+        except OSError as exc:  # e.g. a read-only folder
+            h.error(f"could not save the state to {path}: {exc.strerror or exc}")
             return None
         h.note(f"saved state to {out}")
         return out
@@ -55,6 +73,10 @@ class FileIntents:
         h = self.host
         if h.motion is None:
             h.error("nothing to export yet")
+            return
+        why = write_problem(path)
+        if why:
+            h.error(f"could not export {path}: {why}")
             return
         h.worker.submit_request(ExportRequest(str(path), int(index), h.motion.batch))
 

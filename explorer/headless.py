@@ -19,6 +19,9 @@ from .scene_build import FPS, build_scene
 from .state import ExplorerState, load_state
 
 
+MAX_EXTENSIONS = 2000  # continuation steps one sync may wait for (a state saved minutes into a motion)
+
+
 class HeadlessSession:
     """A controller + worker without a window or a map (the 3D view only)."""
 
@@ -39,13 +42,13 @@ class HeadlessSession:
         """Advance by dt, then wait until the motion for the resulting state is in."""
         c = self.controller
         c.update(dt)
-        for _ in range(4):  # load -> motion request -> motion result
+        for _ in range(4 + MAX_EXTENSIONS):  # load -> motion request -> motion result (-> continuations)
             if not self.worker.wait_idle(self.timeout):
                 raise ModiError(f"generation took longer than {self.timeout:.0f} s")
             c.update(0.0)
             if c.errors:
                 raise ModiError(self._errors())
-            if c.model_info is not None and not self.worker.busy():
+            if c.model_info is not None and not self.worker.busy() and not c.stream.pending:
                 break
 
     def image(self, renderer, size) -> np.ndarray:

@@ -42,6 +42,7 @@ def handle_keys(app) -> None:
         K.left_bracket: lambda: ctl.set_speed(ctl.state.playback.speed / 1.25),
         K.right_bracket: lambda: ctl.set_speed(ctl.state.playback.speed * 1.25),
         K.l: lambda: ctl.set_loop(not ctl.state.playback.loop),
+        K.e: lambda: ctl.set_continuous(not ctl.state.playback.continuous),
         K.f: ctl.camera.frame,
         K.c: ctl.camera.toggle_follow,
         K.r: ctl.camera.reset,

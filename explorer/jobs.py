@@ -10,7 +10,10 @@ fit never holds up a motion.
 Map pipeline (``map`` job): disk cache hit -> done (≤ 1 s).  Otherwise sample N latents (seeds
 0..N−1, W = map(z(seed)), untruncated), post a PCA view at once (numpy, no sklearn import), post
 it again with K-means clusters, then run the chosen embedding in the embedding server (progress is
-forwarded) and cache the result keyed by checkpoint hash + (N, method, k).
+forwarded) and cache the result keyed by checkpoint hash + (N, method, k, space).  Then synthesise
+the N motions in batches and measure them (predicted action, classifier features, attribute
+scores: ``MapMotion``, cached beside the map as ``map-motion-n<N>-<digest>.npz``) for the map's
+colourings; a map of the motions' classifier features or attribute scores needs them first.
 """
 
 from __future__ import annotations
@@ -36,6 +39,8 @@ from .requests import (
     DirectionSet,
     DirectionsRequest,
     ExportRequest,
+    ExtendRequest,
+    ExtendResult,
     ImportRequest,
     ImportResult,
     LoadRequest,
@@ -94,6 +99,156 @@ def quick_pca(w: np.ndarray, margin: float = 0.05) -> np.ndarray:
     if not span > 0:
         return np.full((len(x), 2), 0.5, np.float32)
     return (0.5 + (xy - 0.5 * (lo + hi)) / span * (1 - 2 * margin)).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------- map: what the samples' motions do
+_MOTION_VERSION = 1
+_CLASSIFIERS: dict = {}  # (path, mtime, size) -> (classifier, file digest); one entry
+_MOTION_PARTIAL: dict = {}  # motion key -> batches done before a newer request cancelled the job (resumed)
+
+
+def map_classifier(path: str, names) -> tuple[object | None, str, str]:
+    """(classifier, '', file digest) for a skeleton with joint ``names``, or (None, why, '') when the
+    file ('' = the shipped one) is missing, unreadable or trained on another skeleton."""
+    import hashlib
+
+    from modi import load_classifier
+
+    p = Path(path) if path else asset_dir() / "classifier.safetensors"
+    try:
+        st = p.stat()
+    except OSError:
+        return None, f"no classifier file {p}", ""
+    key = (str(p.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _CLASSIFIERS:
+        try:
+            clf = load_classifier(p)
+        except ModiError as exc:
+            return None, str(exc), ""
+        _CLASSIFIERS.clear()
+        _CLASSIFIERS[key] = (clf, hashlib.sha256(p.read_bytes()).hexdigest()[:16])
+    clf, digest = _CLASSIFIERS[key]
+    want = clf.meta.get("input", {}).get("joints")
+    if clf.cfg.n_joints != len(names) or (want is not None and list(want) != list(names)):
+        return None, (f"no classifier for this skeleton ({p.name} was trained on {clf.cfg.n_joints} joints, "
+                      f"the model has {len(names)}" + ("" if clf.cfg.n_joints != len(names) else " named differently")
+                      + ")"), ""
+    return clf, "", digest
+
+
+def motion_cache_key(ckpt_hash: str, n: int, classifier: str) -> str:
+    """'motion-n<n>-<digest>': the map's motions for a checkpoint, N and classifier digest (the map's
+    seeds 0..N−1, ψ = 1; independent of the embedding method, k and space)."""
+    import hashlib
+
+    spec = f"m{_MOTION_VERSION}|{ckpt_hash}|{int(n)}|0|1.0|{classifier}"
+    return f"motion-n{int(n)}-{hashlib.sha256(spec.encode()).hexdigest()[:16]}"
+
+
+def save_map_motion(cache_dir, key: str, mm) -> Path:
+    """<cache_dir>/map-<key>.npz, atomically (features as float16: 2 MB for 4,096 samples)."""
+    from modi import atomic_path
+
+    path = Path(cache_dir) / f"map-{key}.npz"
+    arrays = {f"score_{a}": np.asarray(v, np.float32) for a, v in mm.scores.items()}
+    if mm.pred is not None:
+        arrays["pred"] = np.asarray(mm.pred, np.int32)
+    if mm.features is not None:
+        arrays["features"] = np.asarray(mm.features, np.float16)
+    meta = {"ckpt_hash": mm.ckpt_hash, "n": mm.n, "actions": list(mm.actions), "note": mm.note,
+            "classifier": mm.classifier, "seconds": mm.seconds, "key": key, "version": _MOTION_VERSION}
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
+    return path
+
+
+def load_map_motion(cache_dir, key: str):
+    """The cached MapMotion for key, or None when absent, unreadable or stale."""
+    from .map_colours import MapMotion
+
+    path = Path(cache_dir) / f"map-{key}.npz"
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta.get("key") != key or meta.get("version") != _MOTION_VERSION:
+                return None
+            feats = z["features"].astype(np.float32) if "features" in z.files else None
+            return MapMotion(meta["ckpt_hash"], int(meta["n"]), list(meta["actions"]),
+                             z["pred"].astype(np.int32) if "pred" in z.files else None, feats,
+                             {f[6:]: z[f].astype(np.float32) for f in z.files if f.startswith("score_")},
+                             meta["note"], meta["classifier"], float(meta["seconds"]))
+    except Exception as e:  # noqa: BLE001 - corrupt zip, missing member: a cache miss
+        import logging
+
+        logging.getLogger(__name__).warning("ignoring unreadable map motion cache %s: %s", path, e)
+        return None
+
+
+def compute_map_motion(model, n: int, clf, note: str, digest: str, key: str, ctx):
+    """Synthesise the map's N motions in batches and measure each (predicted action, classifier
+    features, every attribute score) -> MapMotion; None when a newer request cancelled the job (the
+    batches done are kept, and the next request for the same key goes on from there)."""
+    from modi import ATTRIBUTES, JointRoles, score_attributes
+
+    from . import params as P
+    from .map_colours import MapMotion
+
+    batch = P.MAP_MOTION_BATCH.default
+    parts = _MOTION_PARTIAL.pop(key, [])
+    _MOTION_PARTIAL.clear()
+    try:
+        roles = JointRoles.from_names(list(model.skeleton.names))
+    except ModiError as exc:
+        roles, note = None, "; ".join(x for x in (note, f"no attribute scores: {exc}") if x)
+    what = "synthesised and classified" if clf is not None else "synthesised"
+    for start in range(len(parts) * batch, n, batch):
+        if ctx.cancelled():
+            _MOTION_PARTIAL[key] = parts
+            return None
+        ctx.progress(start / n, f"motions of the map: {start}/{n} {what}")
+        t = time.perf_counter()
+        mb = model.synthesize(model.sample_w(list(range(start, min(start + batch, n))), 1.0), fast=True)
+        part = {"scores": {}}
+        if clf is not None:
+            f, lg = clf.embed(mb.joints)
+            part["features"], part["pred"] = f.astype(np.float32), lg.argmax(1).astype(np.int32)
+        for a in ATTRIBUTES if roles is not None else ():
+            try:
+                part["scores"][a] = score_attributes(a, mb.joints, roles, mb.contacts).astype(np.float32)
+            except ModiError:
+                pass  # a joint role this skeleton lacks
+        part["seconds"] = time.perf_counter() - t
+        parts.append(part)
+    ctx.progress(1.0, f"motions of the map: {n}/{n} {what}")
+    names = [a for a in ATTRIBUTES if parts and all(a in p["scores"] for p in parts)]
+    cat = np.concatenate
+    return MapMotion(model.hash, n, list(clf.labels) if clf is not None else [],
+                     cat([p["pred"] for p in parts]) if clf is not None else None,
+                     cat([p["features"] for p in parts]) if clf is not None else None,
+                     {a: cat([p["scores"][a] for p in parts]) for a in names}, note, digest,
+                     sum(p["seconds"] for p in parts))
+
+
+def space_nmi(map_data, motion, k: int, spaces=None) -> dict:
+    """space -> NMI of its K-means (k) clusters with the predicted actions ({} without them); the
+    map's own space uses its labels, the others are clustered here (about a second each)."""
+    from threadpoolctl import threadpool_limits
+
+    from modi import cluster_latents
+
+    from .map_colours import SPACES, nmi
+
+    if motion is None or not motion.has_actions or motion.n != len(map_data.w):
+        return {}
+    out = {map_data.space: nmi(map_data.labels, motion.pred)}
+    for sp in spaces if spaces is not None else SPACES:
+        x = map_data.w if sp == "w" else motion.space(sp)
+        if sp not in out and x is not None:
+            with threadpool_limits(1):
+                out[sp] = nmi(cluster_latents(x, k), motion.pred)
+    return out
 
 
 class EmbedServer:
@@ -221,6 +376,27 @@ class Session:
         self.last_motion = res
         return res
 
+    def extend(self, req: ExtendRequest, ctx) -> ExtendResult:
+        """Continuous playback: predict the frames after ``req.tail`` (modi.MotionStream)."""
+        from modi import MotionStream
+
+        from .imports import find_encoder
+
+        model = self.require_model()
+        ctx.tag = model.hash
+        t0 = time.perf_counter()
+        enc, _, note = find_encoder(model, self.encoders)
+        if enc is None:
+            raise ModiError(f"continuous playback needs an encoder: {note}")
+        stream = MotionStream(model, enc, req.tail, anchor=req.anchor, target_speed=req.target_speed)
+        new = stream.extend()
+        batch = model.decode(new)
+        joints = np.asarray(batch.joints, np.float32).copy()
+        joints[..., 0] += np.asarray(req.root_xz, np.float32)[:, None, None, 0] * model.skeleton.unit_to_metre
+        joints[..., 2] += np.asarray(req.root_xz, np.float32)[:, None, None, 1] * model.skeleton.unit_to_metre
+        return ExtendResult(req.spec, int(req.start), new.astype(np.float32), joints,
+                            np.asarray(batch.contacts, np.float32), stream.target_speed, time.perf_counter() - t0)
+
     def import_clip(self, req: ImportRequest, ctx) -> ImportResult:
         """Read a BVH, cut the window, encode it (or with ``encode=False`` only read the clip's length)."""
         from .imports import encode_window, fit_errors
@@ -271,22 +447,64 @@ class Session:
         return dset
 
     def build_map(self, req: MapRequest, ctx) -> MapResult:
+        """The map of ``req.space`` (W, classifier features or attribute scores) and what its samples'
+        motions do (``MapMotion``: predicted actions, features, attribute scores), both cached on disk.
+        A map of W is posted before its motions are synthesised; a map of the motions needs them
+        first (the shown map stays meanwhile).  The result carries the NMI of each space's clusters."""
         model = self.require_model()
         ctx.tag = model.hash
-        n, method, k = int(req.n), req.method, int(req.k)
+        n, method, k, space = int(req.n), req.method, int(req.k), req.space
         dirs = cache_dirs(model.path)
-        key = map_cache_key(model.hash, n, 0, method, k, 1.0)
+        clf, note, digest = map_classifier(req.classifier, model.skeleton.names)
+        mkey = motion_cache_key(model.hash, n, digest)
+        key = map_cache_key(model.hash, n, 0, method, k, 1.0, space=space, extra=digest if space == "classifier" else "")
+        motion = next((m for m in (load_map_motion(d, mkey) for d in dirs) if m is not None), None)
+        data, where = None, ""
         for d in dirs:
-            hit = load_cached_map(d, key)
-            if hit is not None:
-                return MapResult(hit, "final", True, True, str(d))
+            data = load_cached_map(d, key)
+            if data is not None:
+                where = str(d)
+                break
+        from_cache = data is not None
+        if data is None and space != "w" and motion is None:  # the old map stays while the motions are made
+            motion = self._map_motion(model, n, clf, note, digest, mkey, dirs, ctx)
+            if motion is None:
+                return cancelled_marker()
+        if data is None:
+            data = self._embed_map(model, n, method, k, space, motion, ctx)
+            if data is None:
+                return cancelled_marker()
+            where = str(writable_cache_dir(dirs))
+            save_cached_map(where, key, data)
+        if motion is None:
+            ctx.post(MapResult(data, "final", True, from_cache, where, motion_pending=True), "map")  # usable now
+            motion = self._map_motion(model, n, clf, note, digest, mkey, dirs, ctx)
+            if motion is None:
+                return cancelled_marker()
+        done = {"stage": "final", "clustered": True, "from_cache": from_cache, "cache_path": where, "motion": motion}
+        ctx.post(MapResult(data, nmi=space_nmi(data, motion, k, ()), **done), "map")  # the others' NMI: seconds
+        return MapResult(data, nmi=space_nmi(data, motion, k), **done)
+
+    def _map_motion(self, model, n, clf, note, digest, mkey, dirs, ctx):
+        """compute_map_motion, then cache it (None when cancelled)."""
+        motion = compute_map_motion(model, n, clf, note, digest, mkey, ctx)
+        if motion is not None:
+            save_map_motion(writable_cache_dir(dirs), mkey, motion)
+        return motion
+
+    def _embed_map(self, model, n: int, method: str, k: int, space: str, motion, ctx) -> MapData | None:
+        """Sample the N latents, post a PCA view of the space at once, then with K-means clusters, then
+        run the chosen embedding in the embedding server (None when cancelled)."""
         ctx.progress(0.02, f"sampling {n} latents")
         seeds = np.arange(n, dtype=np.int64)
         w = model.map(model.z(seeds.tolist())).cpu().numpy().astype(np.float32)
-        pca = MapData(w, seeds, quick_pca(w), np.zeros(n, np.int32), "pca", k)
-        ctx.post(MapResult(pca, "pca", False), "pca")
+        x = w if space == "w" else motion.space(space)
+        if x is None:
+            raise ModiError(f"no map of {space}: {motion.note or 'the motions have no ' + space}")
+        pca = MapData(w, seeds, quick_pca(x), np.zeros(n, np.int32), "pca", k, space)
+        ctx.post(MapResult(pca, "pca", False, motion=motion), "pca")
         if ctx.cancelled():
-            return cancelled_marker()
+            return None
         if self.embedder is not None and method != "pca":
             self.embedder.start()  # it warms up (numba) while we cluster
         ctx.progress(0.2, f"k-means, k={k}")
@@ -294,26 +512,21 @@ class Session:
 
         from modi import cluster_latents
         with threadpool_limits(1):
-            labels = cluster_latents(w, k)
-        pca = MapData(w, seeds, pca.coords, labels, "pca", k)
+            labels = cluster_latents(x, k)
+        pca = MapData(w, seeds, pca.coords, labels, "pca", k, space)
         if method == "pca":
-            path = writable_cache_dir(dirs)
-            save_cached_map(path, key, pca)
-            return MapResult(pca, "final", True, False, str(path))
-        ctx.post(MapResult(pca, "clusters", True), "clusters")
+            return pca
+        ctx.post(MapResult(pca, "clusters", True, motion=motion), "clusters")
         if ctx.cancelled():
-            return cancelled_marker()
+            return None
         if self.embedder is None:
             from modi import embed_latents
-            coords = embed_latents(w, method, progress=lambda f, m: ctx.progress(0.3 + 0.7 * f, m))
+            coords = embed_latents(x, method, progress=lambda f, m: ctx.progress(0.3 + 0.7 * f, m))
         else:
-            coords = self.embedder.run(w, method, ctx)
+            coords = self.embedder.run(x, method, ctx)
             if coords is None:
-                return cancelled_marker()
-        data = MapData(w, seeds, coords, labels, method, k)
-        path = writable_cache_dir(dirs)
-        save_cached_map(path, key, data)
-        return MapResult(data, "final", True, False, str(path))
+                return None
+        return MapData(w, seeds, coords, labels, method, k, space)
 
     def export_bvh(self, req: ExportRequest, ctx) -> str:
         from modi import write_bvh
@@ -344,7 +557,7 @@ def make_worker(session: Session, rest: dict | None = None) -> Worker:
     jobs = {"load": ("fast", session.load), "motion": ("fast", session.motion),
             "export": ("fast", session.export_bvh), "map": ("slow", session.build_map),
             "import": ("import", session.import_clip), "curve": ("edit", session.curve),
-            "directions": ("directions", session.fit_directions)}
+            "directions": ("directions", session.fit_directions), "extend": ("stream", session.extend)}
     return Worker({kind: (lane, typed_job(kind, fn)) for kind, (lane, fn) in jobs.items()},
                   rest={"curve": 1.0, **(rest or {})})
 

@@ -267,7 +267,7 @@ def compute_motion(model, spec: dict, batch_size: int = 32, progress=None, direc
     for i in range(0, len(w_plus), batch_size):
         if progress is not None:  # also where a closing worker stops the job
             progress(i / len(w_plus), f"synthesising {i}/{len(w_plus)} motions" if len(w_plus) > batch_size else "")
-        batches.append(model.synthesize(torch.as_tensor(w_plus[i:i + batch_size])))
+        batches.append(model.synthesize(torch.as_tensor(w_plus[i:i + batch_size]), fast=True))
     if len(batches) == 1:
         batch = batches[0]
     else:

@@ -63,6 +63,8 @@ EDIT_SLOT = Param(0, 0, 64, integer=True)  # either end of the edited W+ slot ra
 DIRECTIONS_N = Param(2000, 64, 50000, integer=True, step=(500, 2000))  # latents to fit directions on
 OPT_STEPS = Param(200, 1, 20000, integer=True, step=(50, 200))  # Adam steps of the inversion
 CURVE_STEPS = Param(9, 2, 64, integer=True)  # points on a direction's response curve
+MAP_MOTION_BATCH = Param(64, 1, 1024, integer=True)  # map samples synthesised + classified at a time
+RECOLOUR_BUDGET_S = 0.2  # choosing a map colouring -> its texture (tests/explorer/test_map_colour.py)
 VIDEO_FRAMES = Param(64, 1, 3000, integer=True, step=(16, 64))
 VIDEO_SIZE = (1280, 720)  # the window's video export
 

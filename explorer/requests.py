@@ -10,6 +10,7 @@ tensors), so every one pickles and a worker in another process could take them u
     import      ImportRequest        ImportResult
     curve       CurveRequest         CurveResult
     directions  DirectionsRequest    DirectionSet
+    extend      ExtendRequest        ExtendResult (continuous playback: the next frames)
 
     worker.submit_request(LoadRequest("model.safetensors"))  # = worker.submit("load", ...)
 """
@@ -51,6 +52,8 @@ class MapRequest:
     n: int
     method: str
     k: int
+    space: str = "w"  # what is embedded and clustered: 'w', 'classifier' (features) or 'attributes'
+    classifier: str = ""  # the evaluation classifier file ('' = the shipped one)
 
 
 @dataclass(frozen=True)
@@ -88,8 +91,25 @@ class DirectionsRequest:
     n: int = P.DIRECTIONS_N.default
 
 
+@dataclass(frozen=True)
+class ExtendRequest:
+    """The next frames of every character of a motion: ``tail`` (B, E, 4, C) its un-normalised
+    representation up to frame ``start`` (exclusive), ``root_xz`` (B, 2) the summed root velocity
+    before ``start`` (BVH units: where the trajectory has got to), ``anchor`` (B, L, D) the W+ each
+    character started from, ``target_speed`` (B,) the joint speed to hold (None: the first request
+    measures it on ``tail`` and hands it back)."""
+
+    kind: ClassVar[str] = "extend"
+    spec: dict
+    start: int
+    tail: np.ndarray = field(repr=False)
+    root_xz: np.ndarray = field(repr=False)
+    anchor: np.ndarray = field(repr=False)
+    target_speed: np.ndarray | None = field(default=None, repr=False)
+
+
 REQUEST_TYPES = {c.kind: c for c in (LoadRequest, MotionRequest, MapRequest, ImportRequest, ExportRequest,
-                                     CurveRequest, DirectionsRequest)}
+                                     CurveRequest, DirectionsRequest, ExtendRequest)}
 
 
 def expect(kind: str, payload):
@@ -154,10 +174,25 @@ class MotionResult:
     notes: list = field(default_factory=list)
     version: int = 0
     scores: dict = field(default_factory=dict)  # attribute -> live score of the main character
+    endless: bool = False  # continuous playback extends it (explorer.continuous); frames never wrap
 
     @property
     def n_frames(self) -> int:
         return int(self.joints.shape[1])
+
+
+@dataclass
+class ExtendResult:
+    """Frames [start, start + n) of the motion ``spec``: raw (B, E, 4, n), joints (B, n, J, 3)
+    metres on the trajectory so far, contacts (B, n, 2)."""
+
+    spec: dict
+    start: int
+    raw: np.ndarray = field(repr=False)
+    joints: np.ndarray = field(repr=False)
+    contacts: np.ndarray = field(repr=False)
+    target_speed: np.ndarray = field(repr=False)
+    seconds: float = 0.0
 
 
 @dataclass
@@ -167,6 +202,9 @@ class MapResult:
     clustered: bool
     from_cache: bool = False
     cache_path: str = ""
+    motion: object = None  # explorer.map_colours.MapMotion of the same samples, once known
+    motion_pending: bool = False  # the samples' motions are being synthesised and classified
+    nmi: dict = field(default_factory=dict)  # space -> NMI of its K-means clusters with predicted actions
 
 
 @dataclass

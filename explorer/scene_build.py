@@ -50,11 +50,16 @@ class Skeleton:
     # takes the first pose it sees, so the look would depend on what was shown before)
 
 
+def wraps(state: ExplorerState, motion: MotionResult) -> bool:
+    """Whether frames past the end wrap to the start: looping, unless the motion plays continuously."""
+    return state.playback.loop and not motion.endless
+
+
 def frame_indices(state: ExplorerState, motion: MotionResult) -> np.ndarray:
     """(B,) integer frame per character (playback frame + its offset; wraps when looping)."""
     t = motion.n_frames
     f = int(np.floor(state.playback.frame)) + np.asarray(motion.offsets, np.int64)
-    return f % t if state.playback.loop else np.clip(f, 0, t - 1)
+    return f % t if wraps(state, motion) else np.clip(f, 0, t - 1)
 
 
 def placed_joints(motion: MotionResult) -> np.ndarray:
@@ -68,11 +73,15 @@ def placed_joints(motion: MotionResult) -> np.ndarray:
 FRAME_MARGIN = 1.2  # the automatic camera and F leave this much room around what they frame
 
 
+WINDOW = 64  # frames the automatic camera frames (a continuous motion's first window)
+
+
 def shown_frames(state: ExplorerState, motion: MotionResult) -> np.ndarray:
-    """(T, B): the frame each character shows at every playback frame 0..T-1."""
+    """(T, B): the frame each character shows at every playback frame 0..T-1 (of the first
+    ``WINDOW`` frames when the motion plays continuously)."""
     t = motion.n_frames
-    f = np.arange(t)[:, None] + np.asarray(motion.offsets, np.int64)[None]
-    return f % t if state.playback.loop else np.clip(f, 0, t - 1)
+    f = np.arange(min(t, WINDOW) if motion.endless else t)[:, None] + np.asarray(motion.offsets, np.int64)[None]
+    return f % t if wraps(state, motion) else np.clip(f, 0, t - 1)
 
 
 def _root_travel(motion: MotionResult, frames) -> np.ndarray:
@@ -99,7 +108,7 @@ def framing_points(state: ExplorerState, motion: MotionResult) -> np.ndarray:
     main = [i for i, r in enumerate(motion.roles) if r not in GHOST_ROLES]
     sel = np.asarray(main if len(main) > 1 else range(len(motion.roles)))
     if not state.style.follow:
-        return pts[sel].reshape(-1, 3)
+        return (pts[sel, :WINDOW] if motion.endless else pts[sel]).reshape(-1, 3)
     idx = shown_frames(state, motion)  # (T, B)
     seen = pts[sel[None, :], idx[:, sel]]  # (T, S, J, 3): what is on screen at each playback frame
     return (seen - _root_travel(motion, idx[:, 0])[:, None, None, :]).reshape(-1, 3)
@@ -136,10 +145,12 @@ def build_scene(state: ExplorerState, motion: MotionResult, skeleton: Skeleton,
                 aspect: float = 16 / 9) -> tuple[SceneFrame, OrbitCamera, list]:
     """-> (SceneFrame, camera, labels): labels are (world xyz, text) for an on-screen overlay.
     A single character picked on the map wears its cluster's colour."""
-    joints_all = placed_joints(motion)
+    joints_all = np.asarray(motion.joints, np.float32)  # placed below, only at the frames drawn
+    shift = np.zeros((len(motion.positions), 1, 3), np.float32)
+    shift[:, 0, [0, 2]] = motion.positions
     fi = frame_indices(state, motion)
     b = np.arange(len(fi))
-    pose = joints_all[b, fi]
+    pose = joints_all[b, fi] + shift
     roles = list(motion.roles)
     body = np.array([r not in GHOST_ROLES for r in roles])
     colors = PALETTE[np.arange(len(roles)) % len(PALETTE)].copy()
@@ -182,12 +193,12 @@ def build_scene(state: ExplorerState, motion: MotionResult, skeleton: Skeleton,
     trail = None
     if state.style.show_trail:
         k = np.arange(TRAIL_FRAMES)[::-1]
-        if state.playback.loop:
+        if wraps(state, motion):
             idx = fi[:, None] - k[None]
             idx = np.where(idx < 0, 0, idx)  # trails do not wrap back through the clip end
         else:
             idx = np.clip(fi[:, None] - k[None], 0, motion.n_frames - 1)
-        trail = joints_all[b[:, None], idx, 0][main]
+        trail = (joints_all[b[:, None], idx, 0] + shift)[main]
     on_top = np.array([r == "ghost original" for r in roles])  # the original over its reconstruction
     ghost = pose[~body & ~on_top] if (~body & ~on_top).any() else None
     frame = SceneFrame(

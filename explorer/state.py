@@ -104,6 +104,7 @@ class Playback:
     playing: bool = True
     speed: float = P.SPEED.default
     loop: bool = True
+    continuous: bool = True  # endless motion: characters go on past the window (loop applies when off)
 
 
 @dataclass
@@ -117,11 +118,18 @@ class Style:
     ui_scale: float = P.UI_SCALE.default
 
 
+MAP_SPACES = ("w", "classifier", "attributes")  # what the map embeds: W, classifier features, attribute scores
+MAP_COLOURS = ("cluster", "attribute", "action")  # what the points' colours show
+
+
 @dataclass
 class MapParams:
     n: int = P.MAP_N.default
     method: str = "umap"
     k: int = P.MAP_K.default
+    space: str = "w"  # one of MAP_SPACES
+    colour: str = "cluster"  # one of MAP_COLOURS
+    colour_attribute: str = "root_speed"  # the attribute score shown when colour == 'attribute'
     selected: int | None = None
     hovered: int | None = None
     click_action: str = "current"  # what a map click sets: the current latent, A or B
@@ -218,7 +226,7 @@ def _build(cls, d: dict, where: str):
 # ---------------------------------------------------------------------------------- validation
 def _num(where: str, v, lo: float, hi: float, integer: bool = False):
     ok_type = isinstance(v, int) if integer else isinstance(v, (int, float))
-    if isinstance(v, bool) or not ok_type or not math.isfinite(v):
+    if isinstance(v, bool) or not ok_type or (isinstance(v, float) and not math.isfinite(v)):
         raise StateError(f"{where}: expected {'an integer' if integer else 'a number'}, got {v!r}")
     if not lo <= v <= hi:
         raise StateError(f"{where}: {v!r} is outside [{lo}, {hi}]")
@@ -265,10 +273,26 @@ def _latent(where: str, lat: Latent | None, required: bool) -> None:
         raise StateError(f"{where}.label: expected a string")
 
 
+def _map_colouring(m: MapParams) -> None:
+    """map.space, map.colour and map.colour_attribute (a name of modi.ATTRIBUTES or an alias)."""
+    from modi import ATTRIBUTE_ALIASES, ATTRIBUTES
+
+    _choice("map.space", m.space, MAP_SPACES)
+    _choice("map.colour", m.colour, MAP_COLOURS)
+    if not isinstance(m.colour_attribute, str) or (m.colour_attribute not in ATTRIBUTES
+                                                   and m.colour_attribute not in ATTRIBUTE_ALIASES):
+        raise StateError(f"map.colour_attribute: {m.colour_attribute!r} is not an attribute; known: "
+                         f"{', '.join(ATTRIBUTES)}")
+
+
 def validate(s: ExplorerState) -> ExplorerState:
     """Raise StateError naming the first bad field; returns s."""
     if s.version != STATE_VERSION:
         raise StateError(f"version: expected {STATE_VERSION}, got {s.version!r}")
+    for name, part in (("interp", Interp), ("crowd", Crowd), ("playback", Playback), ("style", Style),
+                       ("map", MapParams), ("edit", Edit)):
+        if not isinstance(getattr(s, name), part):
+            raise StateError(f"{name}: expected an object, got {type(getattr(s, name)).__name__}")
     for name in ("checkpoint", "checkpoint_hash"):
         if not isinstance(getattr(s, name), str):
             raise StateError(f"{name}: expected a string")
@@ -309,6 +333,7 @@ def validate(s: ExplorerState) -> ExplorerState:
     _flag("playback.playing", p.playing)
     _param("playback.speed", p.speed, P.SPEED)
     _flag("playback.loop", p.loop)
+    _flag("playback.continuous", p.continuous)
     st = s.style
     _choice("style.shape", st.shape, SHAPES)
     for name in ("clean_feet", "show_trail", "show_contacts", "show_ghosts", "follow"):
@@ -323,6 +348,7 @@ def validate(s: ExplorerState) -> ExplorerState:
     _choice("map.click_action", m.click_action, CLICK_ACTIONS)
     _opt_int("map.cluster", m.cluster)
     _param("map.cluster_pos", m.cluster_pos, P.CLUSTER_POS)
+    _map_colouring(m)
     im = s.imported
     if im is not None:
         if not isinstance(im.path, str) or not im.path:
@@ -368,15 +394,21 @@ def load_state(path) -> ExplorerState:
     """Read and validate a state file; StateError names the file and the bad field."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise StateError(f"{path}: no such state file") from None
     except OSError as exc:
         raise StateError(f"{path}: cannot read ({exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise StateError(f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start})") from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise StateError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from exc
+    except RecursionError:
+        raise StateError(f"{path}: not a state file (JSON nested too deeply)") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        raise StateError(f"{path}: not valid JSON ({exc})") from exc
     try:
         return ExplorerState.from_dict(data)
     except StateError as exc:

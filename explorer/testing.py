@@ -5,6 +5,7 @@ in the next, up in the one after), exactly like a user.  A script is a JSON list
 
     {"wait": "motion" | "map" | "map_final", "timeout": 60}   frames until the condition holds
     {"frames": 10}                                            just run frames
+    {"seconds": 10}                                           run frames for 10 s of wall time
     {"click_map_point": 12}                                   click map sample 12
     {"click_map_xy": [0.5, 0.5]}                              click a map position
     {"drag": "psi_slider", "from": 0.1, "to": 0.9, "frames": 40}   drag across a recorded widget
@@ -19,6 +20,7 @@ in the next, up in the one after), exactly like a user.  A script is a JSON list
     {"click": "browse_import"}                                click the centre of a recorded widget
     {"open": "Edit (directions)", "close": ["Truncation"]}    open / close control panels
     {"wait": "import" | "idle", "timeout": 60}                 until the import / every job is done
+    {"delete": "walk.bvh"}                                    a file vanishes from under the app
 
 The report (JSON) has timings, the final selection/state and per-step measurements.
 """
@@ -26,6 +28,7 @@ The report (JSON) has timings, the final selection/state and per-step measuremen
 from __future__ import annotations
 
 import json
+import os
 import time
 
 import numpy as np
@@ -70,6 +73,24 @@ class Runner:
 
     def frames(self, n: int) -> list[float]:
         return [self.app.frame() for _ in range(int(n))]
+
+    def run_for(self, seconds: float) -> dict:
+        """Frames for ``seconds`` of wall time: frame-time statistics and what playback did."""
+        ctl = self.app.ctl
+        f0, n0, stall0 = ctl.state.playback.frame, ctl.n_frames, ctl.stream.longest_stall_s
+        ctl.stream.longest_stall_s = 0.0
+        t0, times = time.perf_counter(), []
+        while time.perf_counter() - t0 < seconds:
+            times.append(self.app.frame())
+        ms = np.asarray(times) * 1000
+        out = {"frames": len(ms), "fps": len(ms) / (time.perf_counter() - t0), "mean_ms": float(ms.mean()),
+               "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()),
+               "playhead_from": f0, "playhead_to": ctl.state.playback.frame, "n_frames_from": n0,
+               "n_frames_to": ctl.n_frames, "longest_stall_ms": ctl.stream.longest_stall_s * 1000,
+               "endless": bool(ctl.motion is not None and ctl.motion.endless),
+               "continuation_s": [round(x, 3) for x in ctl.stream.seconds[-50:]]}
+        ctl.stream.longest_stall_s = max(stall0, ctl.stream.longest_stall_s)
+        return out
 
     def wait(self, what: str, timeout: float) -> float:
         ctl, t0 = self.app.ctl, time.perf_counter()
@@ -173,6 +194,8 @@ class Runner:
         elif "frames" in s:
             t = self.frames(s["frames"])
             out["mean_ms"] = float(np.mean(t) * 1000)
+        elif "seconds" in s:
+            out.update(self.run_for(float(s["seconds"])))
         elif "screenshot" in s:
             self.app.shot_path = s["screenshot"]
             self.app.ui.requests.add("screenshot")
@@ -195,6 +218,8 @@ class Runner:
             self.app.frame()
         elif "help" in s:
             self.app.ui.show_help = bool(s["help"])
+        elif "delete" in s:
+            os.remove(s["delete"])
         elif "save_state" in s:
             self.app.ctl.files.save_state(s["save_state"])
         return out

@@ -56,6 +56,8 @@ _EXPORTS = {
     "MapData": "modi.latent.map", "embed_latents": "modi.latent.map", "cluster_latents": "modi.latent.map",
     "fit_unit_square": "modi.latent.map", "map_cache_key": "modi.latent.map",
     "load_cached_map": "modi.latent.map", "save_cached_map": "modi.latent.map",
+    # evaluation
+    "load_classifier": "modi.evaluation.classifier",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -37,7 +37,10 @@ def path_ribbon(path: np.ndarray, width_px: float, size: tuple[int, int], color)
 
 
 class MapRenderer:
-    """Draws up to tens of thousands of points as round GL points into an RGBA texture."""
+    """Draws up to tens of thousands of points as round GL points into an RGBA texture.
+
+    Point positions and colours live in separate buffers: a recolouring uploads only the colours
+    (``uploads`` counts both kinds)."""
 
     def __init__(self, ctx, size: tuple[int, int] = (512, 512), shader_dir=None,
                  background=(0.09, 0.10, 0.12)):
@@ -46,14 +49,18 @@ class MapRenderer:
         d = shader_dir or SHADER_DIR
         self.points_prog = load_program(ctx, d, "map_points.vert", "map_points.frag")
         self.flat_prog = load_program(ctx, d, "map_flat.vert", "flat.frag")
-        self.points = DynamicBuffer(ctx, 1 << 16)
+        self.points = DynamicBuffer(ctx, 1 << 16)  # xy, size, style per point
+        self.point_colors = DynamicBuffer(ctx, 1 << 16)  # rgba per point
+        self.uploads = {"points": 0, "colors": 0}
         self.markers = DynamicBuffer(ctx)
         self.lines = DynamicBuffer(ctx)
         self._vaos: dict[str, tuple[int, object]] = {}
         self.texture = self.fbo = None
         self._base_tex = self._base = None  # background + points, re-drawn only when they change
         self.size = (0, 0)
-        self._uploaded = None  # (points, colors, size_px, token) of the uploaded point buffer
+        self._uploaded = None  # (points, size_px) of the uploaded point buffer
+        self._uploaded_colors = None
+        self._scatter_version = 0  # +1 on every upload: the cached scatter is stale
         self._base_key = None
         self._n_points = 0
         self.resize(size)
@@ -84,6 +91,36 @@ class MapRenderer:
             self._vaos[name] = (buf.generation, vao)
         return vao
 
+    def _points_vao(self):
+        key = (self.points.generation, self.point_colors.generation)
+        gen, vao = self._vaos.get("points", (None, None))
+        if gen != key:
+            if vao is not None:
+                vao.release()
+            vao = self.ctx.vertex_array(self.points_prog, [
+                (self.points.buffer, "2f 1f 1f", "in_pos", "in_size", "in_style"),
+                (self.point_colors.buffer, "4f", "in_color")])
+            self._vaos["points"] = (key, vao)
+        return vao
+
+    def _upload_points(self, pts: np.ndarray, cols: np.ndarray, size_px: float) -> None:
+        """Write what changed: positions and sizes, and/or colours (a recolouring is the latter alone)."""
+        last = self._uploaded
+        if last is None or last[1] != float(size_px) or not np.array_equal(last[0], pts):
+            geom = np.empty((len(pts), 4), np.float32)
+            geom[:, :2], geom[:, 2], geom[:, 3] = pts, size_px, STYLE_DISC
+            self.points.write(geom)
+            self._uploaded, self._n_points = (pts.copy(), float(size_px)), len(pts)
+            self.uploads["points"] += 1
+            self._scatter_version += 1
+        if self._uploaded_colors is None or not np.array_equal(self._uploaded_colors, cols):
+            rgba = np.empty((len(cols), 4), np.float32)
+            rgba[:, :3], rgba[:, 3] = cols, 0.9
+            self.point_colors.write(rgba)
+            self._uploaded_colors = cols.copy()
+            self.uploads["colors"] += 1
+            self._scatter_version += 1
+
     @staticmethod
     def _pack(xy, rgb, size_px, style, alpha=1.0) -> np.ndarray:
         xy = np.asarray(xy, np.float32).reshape(-1, 2)
@@ -108,11 +145,7 @@ class MapRenderer:
         cols = np.full((n, 3), 0.7, np.float32) if colors is None else np.asarray(colors, np.float32)
         if cols.shape != (n, 3):
             raise RenderError(f"map colors must be (N={n}, 3), got {cols.shape}")
-        last = self._uploaded
-        if last is None or last[2] != float(size_px) or not (np.array_equal(last[0], pts) and np.array_equal(last[1], cols)):
-            # re-upload (and re-draw the cached scatter) only when points, colours or size changed
-            self.points.write(self._pack(pts, cols, size_px, STYLE_DISC, 0.9))
-            self._uploaded, self._n_points = (pts.copy(), cols.copy(), float(size_px), object()), n
+        self._upload_points(pts, cols, size_px)  # the cached scatter is re-drawn only after an upload
         marks = []
         if highlight is not None and len(np.atleast_1d(highlight)):
             idx = np.asarray(highlight, np.int64).reshape(-1)
@@ -135,14 +168,13 @@ class MapRenderer:
         ctx.enable(moderngl.BLEND | moderngl.PROGRAM_POINT_SIZE)
         ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
         fmt, attrs = "2f 4f 1f 1f", ("in_pos", "in_color", "in_size", "in_style")
-        base_key = (id(self._uploaded[3]), self.size, self.background)
+        base_key = (self._scatter_version, self.size, self.background)
         if base_key != self._base_key:  # the scatter itself: only when points, colours or size change
             self._base.use()
             ctx.viewport = (0, 0, *self.size)
             ctx.clear(*self.background, 1.0)
             if self._n_points:
-                self._vao("points", self.points_prog, self.points, fmt, attrs).render(
-                    moderngl.POINTS, vertices=self._n_points)
+                self._points_vao().render(moderngl.POINTS, vertices=self._n_points)
             self._base_key = base_key
         ctx.copy_framebuffer(self.fbo, self._base)  # markers change every frame: start from the cache
         self.fbo.use()
@@ -153,7 +185,7 @@ class MapRenderer:
         if len(mk):
             self._vao("markers", self.points_prog, self.markers, fmt, attrs).render(moderngl.POINTS, vertices=len(mk))
         ctx.disable(moderngl.BLEND | moderngl.PROGRAM_POINT_SIZE)
-        if prev is not None:
+        if prev is not None and not isinstance(prev.mglo, moderngl.InvalidObject):  # (not another's released one)
             prev.use()
         return self.texture
 
@@ -166,6 +198,55 @@ class MapRenderer:
     def release(self) -> None:
         for _, vao in self._vaos.values():
             vao.release()
-        for obj in (self.points, self.markers, self.lines, self.points_prog, self.flat_prog, self.fbo, self.texture,
+        for obj in (self.points, self.point_colors, self.markers, self.lines, self.points_prog, self.flat_prog, self.fbo, self.texture,
                     self._base, self._base_tex):
             obj.release()
+
+
+def map_picture(img: np.ndarray, col, font_px: int = 12) -> np.ndarray:
+    """A rendered map (H, W, 3) uint8, row 0 at the top (``MapRenderer.read``) with Colouring
+    ``col``'s cluster labels drawn on it and its legend below it (PIL's font): for PNGs without imgui."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    h, w = img.shape[:2]
+    font = ImageFont.load_default(size=font_px)
+    leg = col.legend
+    pad = font_px // 2
+    texts = [f"{name} ({count})" for name, _, count in leg.entries]
+    widest = max((font.getlength(t) for t in texts), default=0.0) + font_px + pad
+    per_row = max(1, int((w - 2 * pad) // widest)) if texts else 1
+    lines = 1 + bool(leg.note) + (-(-len(texts) // per_row) if texts else 1)
+    out = Image.new("RGB", (w, h + lines * (font_px + pad) + 2 * pad + (font_px if leg.bar is not None else 0)),
+                    (24, 26, 30))
+    out.paste(Image.fromarray(img), (0, 0))
+    d = ImageDraw.Draw(out)
+    from ..map_colours import spread_labels
+
+    boxes = [d.textbbox((0, 0), lb.text, font=font, anchor="mm") for lb in col.labels]
+    centres = spread_labels([(lb.xy[0] * w, (1.0 - lb.xy[1]) * h) for lb in col.labels],
+                            [(b[2] - b[0] + 4, b[3] - b[1] + 2) for b in boxes], x_range=(0, w))
+    for lb, (x, y) in zip(col.labels, centres):
+        box = d.textbbox((x, y), lb.text, font=font, anchor="mm")
+        d.rectangle((box[0] - 2, box[1] - 1, box[2] + 2, box[3] + 1), fill=(0, 0, 0))
+        d.text((x, y), lb.text, font=font, fill=(255, 255, 255), anchor="mm")
+    y = h + pad
+    d.text((pad, y), leg.title, font=font, fill=(230, 230, 230))
+    y += font_px + pad
+    if leg.note:
+        d.text((pad, y), leg.note, font=font, fill=(150, 150, 150))
+        y += font_px + pad
+    if leg.bar is not None:
+        x0, x1 = pad, w - pad
+        for i, c in enumerate(leg.bar):
+            a = x0 + (x1 - x0) * i / len(leg.bar)
+            b = x0 + (x1 - x0) * (i + 1) / len(leg.bar)
+            d.rectangle((a, y, b, y + font_px - 1), fill=tuple(int(v * 255) for v in c))
+        y += font_px + 2
+        d.text((x0, y), f"{leg.vmin:.3g}", font=font, fill=(230, 230, 230))
+        d.text((x1, y), f"{leg.vmax:.3g}", font=font, fill=(230, 230, 230), anchor="ra")
+    cw = (w - 2 * pad) / per_row
+    for i, ((_, c, _), text) in enumerate(zip(leg.entries, texts)):
+        x, yy = pad + (i % per_row) * cw, y + (i // per_row) * (font_px + pad)
+        d.rectangle((x, yy + 2, x + font_px - 4, yy + font_px - 2), fill=tuple(int(v * 255) for v in c))
+        d.text((x + font_px, yy), text, font=font, fill=(230, 230, 230))
+    return np.asarray(out)

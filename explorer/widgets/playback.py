@@ -1,4 +1,4 @@
-"""Timeline: play/pause, step, scrub, speed, loop (time-based playback at 30 fps)."""
+"""Timeline: play/pause, step, scrub, speed, endless, loop (time-based playback at 30 fps)."""
 
 from __future__ import annotations
 
@@ -49,8 +49,15 @@ def draw(ui: UI) -> None:
         ctl.set_speed(s)
     tip("playback speed ([ and ])")
     imgui.same_line()
+    changed, endless = imgui.checkbox("endless", p.continuous)
+    if changed:
+        ctl.set_continuous(endless)
+    tip("continuous playback: every character moves on past its 64 frames (the next frames are predicted\n"
+        "from the last ones); off: the 64-frame window loops or plays once")
+    imgui.same_line()
     changed, loop = imgui.checkbox("loop", p.loop)
     if changed:
         ctl.set_loop(loop)
+    tip("with endless off: loop the window (else play it once)")
     imgui.same_line()
     imgui.text(f"{p.frame / FPS:5.2f} s")

@@ -97,7 +97,8 @@ def cluster_latents(w, k: int = 8, seed: int = 0) -> np.ndarray:
 @dataclass(eq=False)
 class MapData:
     """A computed map: w (N, D) float32, seeds (N,) int64, coords (N, 2) float32 in [0, 1]²,
-    labels (N,) int32 cluster ids, the embedding method and the cluster count k."""
+    labels (N,) int32 cluster ids, the embedding method, the cluster count k and the space that
+    was embedded and clustered ('w', or e.g. 'classifier' for features of the samples' motions)."""
 
     w: np.ndarray
     seeds: np.ndarray
@@ -105,6 +106,7 @@ class MapData:
     labels: np.ndarray
     method: str
     k: int
+    space: str = "w"
     _tree: cKDTree | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
@@ -112,7 +114,7 @@ class MapData:
         self.seeds = np.asarray(self.seeds, dtype=np.int64).reshape(-1)
         self.coords = np.asarray(self.coords, dtype=np.float32)
         self.labels = np.asarray(self.labels, dtype=np.int32).reshape(-1)
-        self.method, self.k = str(self.method), int(self.k)
+        self.method, self.k, self.space = str(self.method), int(self.k), str(self.space)
         n = len(self.w)
         if (self.w.ndim != 2 or n == 0 or self.coords.shape != (n, 2)
                 or len(self.seeds) != n or len(self.labels) != n):
@@ -155,18 +157,27 @@ class MapData:
 
 
 def build(w, seeds, method: str = "pca", k: int = 8, seed: int = 0,
-          progress: Progress | None = None) -> MapData:
-    """Embedding + K-means clusters into a MapData (clusters are computed in latent space)."""
-    coords = embed_latents(w, method, seed=seed, progress=progress)
-    return MapData(w, seeds, coords, cluster_latents(w, k, seed), method, k)
+          progress: Progress | None = None, x=None, space: str = "w") -> MapData:
+    """Embedding + K-means clusters into a MapData, both computed on x (N, F) (default: the
+    latents w themselves); ``space`` names what x is."""
+    x = w if x is None else x
+    coords = embed_latents(x, method, seed=seed, progress=progress)
+    return MapData(w, seeds, coords, cluster_latents(x, k, seed), method, k, space)
 
 
 # ----------------------------------------------------------------------------------- cache
-def map_cache_key(ckpt_hash: str, n: int, seed: int, method: str, k: int, truncation: float) -> str:
-    """Filename-safe key identifying a map: '<method>-n<n>-k<k>-<digest>'."""
+def map_cache_key(ckpt_hash: str, n: int, seed: int, method: str, k: int, truncation: float,
+                  space: str = "w", extra: str = "") -> str:
+    """Filename-safe key identifying a map: '<method>-n<n>-k<k>-<digest>' for a map of W,
+    '<method>-<space>-n<n>-k<k>-<digest>' for another space (``extra``, e.g. the digest of the
+    classifier whose features were mapped, goes into the digest)."""
     spec = f"v{_CACHE_VERSION}|{ckpt_hash}|{int(n)}|{int(seed)}|{method}|{int(k)}|{float(truncation)!r}"
+    name = re.sub(r"[^A-Za-z0-9]", "", method)
+    if space != "w":
+        spec += f"|{space}|{extra}"
+        name += "-" + re.sub(r"[^A-Za-z0-9]", "", space)
     digest = hashlib.sha256(spec.encode()).hexdigest()[:16]
-    return f"{re.sub(r'[^A-Za-z0-9]', '', method)}-n{int(n)}-k{int(k)}-{digest}"
+    return f"{name}-n{int(n)}-k{int(k)}-{digest}"
 
 
 def _cache_path(cache_dir, key: str) -> Path:
@@ -180,7 +191,7 @@ def save_cached_map(cache_dir, key: str, data: MapData) -> Path:
     path = _cache_path(cache_dir, key)
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(f, w=data.w, seeds=data.seeds, coords=data.coords, labels=data.labels,
-                 method=np.array(data.method), k=np.array(data.k), key=np.array(key),
+                 method=np.array(data.method), k=np.array(data.k), space=np.array(data.space), key=np.array(key),
                  version=np.array(_CACHE_VERSION))
     return path
 
@@ -194,8 +205,8 @@ def load_cached_map(cache_dir, key: str) -> MapData | None:
         with np.load(path, allow_pickle=False) as z:
             if str(z["key"]) != key or int(z["version"]) != _CACHE_VERSION:
                 return None
-            return MapData(z["w"], z["seeds"], z["coords"], z["labels"], str(z["method"]),
-                           int(z["k"]))
+            space = str(z["space"]) if "space" in z.files else "w"
+            return MapData(z["w"], z["seeds"], z["coords"], z["labels"], str(z["method"]), int(z["k"]), space)
     except Exception as e:  # corrupt zip, missing member, bad shapes: a cache miss
         log.warning("ignoring unreadable map cache %s: %s", path, e)
         return None

@@ -204,6 +204,8 @@ def test_crowd_layouts_jitter_and_time_offsets(ctl):
 
 
 def test_playback_is_time_based_and_loops(ctl):
+    ctl.set_continuous(False)
+    settle(ctl)
     p = ctl.state.playback
     p.frame, p.playing, p.speed, p.loop = 0.0, True, 1.0, True
     ctl.update(0.5)  # half a second at 30 fps
@@ -217,6 +219,42 @@ def test_playback_is_time_based_and_loops(ctl):
     ctl.toggle_play()
     ctl.update(10.0)
     assert p.frame == 63 and not p.playing
+
+
+def test_continuous_playback_goes_on_past_the_window(ctl, tiny_encoder, monkeypatch):
+    monkeypatch.setenv("MODI_ENCODER", str(tiny_encoder))
+    p = ctl.state.playback
+    assert p.continuous and ctl.motion.endless and ctl.n_frames == 64
+    first = ctl.motion.joints.copy()
+    for _ in range(40):  # 4 s of playback in 0.1 s steps, waiting for the worker after each
+        ctl.update(0.1)
+        settle(ctl)
+    assert p.frame == pytest.approx(120.0) and ctl.n_frames >= 120 + 48
+    np.testing.assert_array_equal(ctl.motion.joints[:, :56], first[:, :56])  # the window's frames stay
+    from modi import Model
+
+    whole = Model.load(ctl.model_info.path).decode(ctl.stream.raw).joints  # the stream decoded at once
+    assert ctl.stream.raw.shape[-1] == ctl.n_frames
+    np.testing.assert_allclose(ctl.motion.joints, whole, atol=2e-4)  # chunks placed on the trajectory so far
+    # what was appended continues the trajectory: no jump at any seam larger than inside a window
+    hips = ctl.motion.joints[0, :, 0]
+    step = np.linalg.norm(np.diff(hips, axis=0), axis=-1)
+    assert step[56:].max() < 4 * step[:55].max() + 0.05
+    ctl.set_continuous(False)
+    settle(ctl)
+    assert ctl.n_frames == 64 and not ctl.motion.endless and p.frame <= 63
+
+
+def test_continuous_playback_without_an_encoder_loops_with_a_note(ctl, tmp_path, monkeypatch):
+    monkeypatch.setenv("MODI_ENCODER", str(tmp_path / "none.safetensors"))
+    for _ in range(30):
+        ctl.update(0.1)
+        settle(ctl)
+    assert not ctl.errors
+    if ctl.motion.endless:  # an encoder for the tiny generator was found after all: nothing to check
+        pytest.skip("an encoder matched the tiny generator")
+    assert any("endless playback is off" in m for m in ctl.messages)
+    assert ctl.state.playback.frame < 64
 
 
 def test_play_cluster_cycles_its_members(ctl):
@@ -284,3 +322,13 @@ def test_video_export_runs_in_a_child_process(ctl, tmp_path, need_egl):
     assert (tmp_path / "v.mp4").stat().st_size > 0, ctl.messages[-3:]
     ctl.files.export_video(tmp_path / "odd.mp4", frames=3, size=(65, 48))
     assert any("even" in e for e in ctl.errors) and not (tmp_path / "odd.mp4").exists()
+
+
+def test_a_checkpoint_that_fails_to_load_leaves_the_state_on_the_running_one(ctl, tmp_path):
+    before = ctl.state.checkpoint, ctl.state.checkpoint_hash
+    bad = tmp_path / "cut.safetensors"
+    bad.write_bytes(open(ctl.model_info.path, "rb").read()[:1000])
+    ctl.load_checkpoint(bad)
+    settle(ctl)
+    assert ctl.errors and "cut.safetensors" in ctl.errors[-1]
+    assert (ctl.state.checkpoint, ctl.state.checkpoint_hash) == before  # Ctrl+S saves what is shown

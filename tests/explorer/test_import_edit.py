@@ -146,8 +146,8 @@ def test_foreign_skeleton_and_bad_files_are_errors_in_the_status(ctl, tmp_path):
     foreign.write_text(walk_text(n_frames=80).replace("LowerArm_L", "ForeArm_L").replace("Toes_R", "ToeBase_R"))
     ctl.imports.import_bvh(foreign)
     settle(ctl)
-    assert ctl.status.startswith("error: import:") and "missing" in ctl.status
-    assert "LowerArm_L" in ctl.status and "Toes_R" in ctl.status
+    assert ctl.status.startswith("error: import:") and "cannot map the left arm" in ctl.status
+    assert "LowerArm_L" in ctl.status and "Toes_R" in ctl.status and "--map" in ctl.status
     assert ctl.state.imported is None and ctl.motion is not None
     for bad, msg in ((tmp_path / "nope.bvh", "no such file"), (tmp_path, "no such file"), ("", "type the path")):
         ctl.imports.import_bvh(bad)
