@@ -45,6 +45,7 @@ _EXPORTS = {
     "optimize_wplus": "modi.apps.inversion", "pose_errors": "modi.apps.inversion",
     "pad_rep": "modi.apps.clips", "load_clip": "modi.apps.clips", "save_clip": "modi.apps.clips",
     "invert_clip": "modi.apps.clips", "complete": "modi.apps.clips", "inbetween": "modi.apps.clips",
+    "reconstruct_clip": "modi.apps.clips", "Reconstruction": "modi.apps.clips",
     "fuse": "modi.apps.clips", "denoise": "modi.apps.clips", "edit_spatial": "modi.apps.clips",
     # latent space
     "ATTRIBUTES": "modi.latent.attributes", "ATTRIBUTE_ALIASES": "modi.latent.attributes",
@@ -57,7 +58,7 @@ _EXPORTS = {
     "fit_unit_square": "modi.latent.map", "map_cache_key": "modi.latent.map",
     "load_cached_map": "modi.latent.map", "save_cached_map": "modi.latent.map",
     # evaluation
-    "load_classifier": "modi.evaluation.classifier",
+    "load_classifier": "modi.evaluation.classifier", "whole_clip_errors": "modi.evaluation.clip_eval",
 }
 
 __all__ = sorted(_EXPORTS)

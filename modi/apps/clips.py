@@ -6,6 +6,8 @@ maps joints by name, resamples to 30 fps); outputs are Clips (``save_clip`` writ
 longer than 64 frames are cut into windows (stride 32) whose outputs are cross-faded back with
 tent weights (quaternions: sign-aligned normalised lerp; root velocity / height / contacts:
 linear), so no 64-frame limit shows. Shorter clips are padded by holding the last pose.
+Whole-clip reconstruction (``reconstruct_clip``, behind ``invert_clip``) also refines all windows'
+W+ together for a few Adam steps on the blended clip and keeps the input's root trajectory.
 Masked tasks run window after window from the left, each window conditioned on what is known
 so far; the frames given by the user are copied exactly and the generated frames are offset so
 that pose and velocity continue across each seam (a C1 correction decaying over 16 frames).
@@ -19,6 +21,8 @@ is kept (``_candidates``).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
@@ -28,6 +32,8 @@ from modi.motion.rotations import quat_conj, quat_continuity, quat_mul, quat_sle
 from modi.nn.encoder import invert, parse_mask
 
 WIN, STRIDE, SEAM = 64, 32, 16
+# whole-clip reconstruction (docs/results.md, "Whole-clip reconstruction of unseen clips")
+RECON_STRIDE, RECON_STEPS, RECON_LR, RECON_MIN_ERROR, RECON_REF_ERROR, RECON_TRIM = 32, 1, 0.03, 0.0, 5.0, 4
 EDGE = 8  # a generated window's last frames drift towards one shared pose (the convolutions' zero
 #           padding); prediction keeps them out of its output
 
@@ -277,10 +283,225 @@ def _context(encoder, default: int = 32) -> int:
     return hi if kind in ("prefix", "inbetween") else default
 
 
+# --- whole-clip reconstruction --------------------------------------------------------------------
+@dataclass
+class Reconstruction:
+    """A clip rebuilt through the generator: ``clip`` (T frames), ``frame_error_cm`` (T,) mean joint
+    error per frame against the input (root-relative, cm), ``wplus`` (N, L, D) of the windows that
+    start at ``starts`` (N,) (frames of the input, held at its last pose past its end) and the
+    ``seams``: frames where the set of windows blended changes."""
+
+    clip: Clip
+    frame_error_cm: np.ndarray
+    wplus: np.ndarray
+    starts: list[int]
+    seams: list[int]
+
+
+def tent_weights(length: int = WIN) -> np.ndarray:
+    """(length,) cross-fade weight of a window's frames: 1 at its centre, ~0 at its ends."""
+    t = np.arange(length)
+    return np.minimum(t + 0.5, length - t - 0.5) / (length / 2)
+
+
+def blend_weights(starts: list[int], valid: int, frames: int | None = None, trim: int = 0) -> np.ndarray:
+    """(N, 64) cross-fade weights of windows starting at ``starts``: a tent (as :func:`tent_weights`)
+    over each window's frames but its first and last ``trim`` (a generated window's edge frames are
+    its worst; not at the ends of the clip of ``frames`` frames, where no other window covers
+    them), zero on frames at or past ``valid`` (frames held past the clip's end)."""
+    frames = frames or max(starts) + WIN
+    t = np.arange(WIN)
+    out = np.zeros((len(starts), WIN))
+    for i, s in enumerate(starts):
+        lo, hi = (trim if s > 0 else 0), (WIN - trim if s + WIN < frames else WIN)
+        out[i] = np.clip(np.minimum(t - lo + 0.5, hi - t - 0.5) / ((hi - lo) / 2), 0.0, None)
+    return out * ((np.asarray(starts)[:, None] + t[None]) < valid)
+
+
+def seam_frames(weights: np.ndarray, starts: list[int], frames: int) -> list[int]:
+    """Frames b in 2..frames-2 where a window's weight (N, 64) begins or ends: frames b-1 and b are
+    blended from different sets of windows."""
+    out = set()
+    for w, s in zip(weights, starts):
+        on = np.flatnonzero(w > 0)
+        if len(on):
+            out |= {s + on[0], s + on[-1] + 1}
+    return sorted(b for b in out if 2 <= b < frames - 1)
+
+
+def relative_positions_cm(quats: torch.Tensor, skeleton) -> torch.Tensor:
+    """Rotations (..., T, J, 4) -> FK joints (..., T, J, 3) in cm relative to the root joint."""
+    from modi.motion.representation import clip_fk
+
+    pos = clip_fk(quats, torch.zeros(quats.shape[:-2] + (3,), dtype=quats.dtype), skeleton)
+    return (pos - pos[..., :1, :]) * (skeleton.unit_to_metre * 100.0)
+
+
+def frame_errors_cm(a: Clip, b: Clip, skeleton) -> np.ndarray:
+    """(T,) mean root-relative joint error (cm) per frame between two clips (their common frames)."""
+    t = min(a.num_frames, b.num_frames)
+    pa, pb = (relative_positions_cm(torch.as_tensor(c.quats[:t], dtype=torch.float64), skeleton) for c in (a, b))
+    return (pa - pb).norm(dim=-1).mean(-1).numpy()
+
+
+def window_errors_cm(outs: np.ndarray, quats: np.ndarray, starts: list[int], skeleton) -> np.ndarray:
+    """(N, 64) mean root-relative joint error (cm) of each generated window (N, E, 4, 64) on its
+    frames against the clip's rotations ``quats`` (T, J, 4)."""
+    j = skeleton.num_joints
+    idx = np.asarray(starts)[:, None] + np.arange(WIN)[None]
+    q = torch.as_tensor(np.ascontiguousarray(np.moveaxis(outs[:, :j], -1, 1)))  # (N, 64, J, 4)
+    goal = relative_positions_cm(torch.as_tensor(quats[idx], dtype=q.dtype), skeleton)
+    return (relative_positions_cm(q, skeleton) - goal).norm(dim=-1).mean(-1).numpy()
+
+
+def fit_clip_wplus(model, windows: np.ndarray, starts: list[int], quats: np.ndarray, weights: np.ndarray,
+                   init: torch.Tensor, steps: int, lr: float = 0.03, pos_weight: float = 0.1,
+                   active: np.ndarray | None = None, fixed: np.ndarray | None = None,
+                   ref_error: float = 0.0) -> torch.Tensor:
+    """Adam on the W+ (N, L, D) of a clip's windows (N, E, 4, 64) at once, the loss taken on the
+    cross-faded clip: ``pos_weight`` x MSE of its root-relative FK joints (cm²) against the input's
+    rotations ``quats`` (T, J, 4) on the frames ``weights`` (N, 64) reach, plus the windows' MSE on
+    the normalised tensor (keeps root and contact features in the data's range). Blending inside
+    the loss fits each window where it counts and makes neighbours agree at the seams. Only the
+    ``active`` (N,) bool windows move; the others enter the blend as ``fixed`` (N, E, 4, 64) raw
+    outputs (needed when some are inactive). ``ref_error`` > 0: a window whose first error is below
+    it (cm) steps less, in proportion (down to a tenth). Returns W+ (N, L, D)."""
+    from modi.nn.encoder import prepare_input
+
+    j, norm, sk = model.skeleton.num_joints, model.normalizer, model.skeleton
+    active = np.ones(len(starts), bool) if active is None else np.asarray(active, bool)
+    w_all = init.detach().clone()
+    if steps <= 0 or not active.any():
+        return w_all
+    ref = torch.as_tensor(quats, dtype=torch.float32)
+    idx = torch.as_tensor(np.asarray(starts)[:, None] + np.arange(WIN)[None])
+    wts = torch.as_tensor(weights, dtype=torch.float32)
+    seen = torch.zeros(len(ref)).index_add_(0, idx.reshape(-1), wts.reshape(-1)) > 0
+    goal = relative_positions_cm(ref[seen], sk)
+    base = torch.zeros(ref.shape)
+    if not active.all():  # the inactive windows' share of the blend, on the input's hemisphere
+        q = torch.as_tensor(np.moveaxis(fixed[~active, :j], -1, 1), dtype=torch.float32)
+        r = ref[idx[~active]]
+        q = q * torch.where((q * r).sum(-1, keepdim=True) < 0, -1.0, 1.0) * wts[~active][..., None, None]
+        base.index_add_(0, idx[~active].reshape(-1), q.flatten(0, 1))
+    on = torch.as_tensor(active)
+    target, idx_on, wts_on = prepare_input(model, windows[active]), idx[on], wts[on]
+    w0 = w_all[on]
+    delta = torch.zeros_like(w0, requires_grad=True)
+    scale = torch.ones(len(w0), 1, 1)
+    opt = torch.optim.Adam([delta], lr=lr)
+    with torch.enable_grad():
+        for step in range(steps):
+            pred = model.G.synthesis(w0 + scale * delta)
+            q = norm.denormalize(pred)[:, :j].permute(0, 3, 1, 2)  # (n, 64, J, 4)
+            sign = torch.where((q.detach() * ref[idx_on]).sum(-1, keepdim=True) < 0, -1.0, 1.0)
+            if step == 0 and ref_error > 0:  # windows that already fit take smaller steps
+                with torch.no_grad():
+                    err = (relative_positions_cm(q, sk) - relative_positions_cm(ref[idx_on], sk)).norm(dim=-1).mean(-1)
+                    err = (err * wts_on).sum(1) / wts_on.sum(1).clamp_min(1e-12)
+                    scale = (err / ref_error).clamp(0.1, 1.0)[:, None, None]
+            acc = base.index_add(0, idx_on.reshape(-1), (q * sign * wts_on[..., None, None]).flatten(0, 1))
+            blended = acc / acc.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+            pos = relative_positions_cm(blended[seen], sk)
+            loss = ((pred - target) ** 2).mean() + pos_weight * ((pos - goal) ** 2).mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+    w_all[on] = (w0 + scale * delta).detach()
+    return w_all
+
+
+def reconstruct_rep(model, encoder, rep: np.ndarray, steps: int | None = None, stride: int | None = None,
+                    root: str = "input", lr: float | None = None, min_error: float | None = None,
+                    ref_error: float | None = None, trim: int | None = None):
+    """Whole (E, 4, T) raw motion -> (reconstruction (E, 4, T), W+ (N, L, D), window starts (N,),
+    seam frames).
+
+    Windows every ``stride`` frames are encoded in one batch; those whose mean error exceeds
+    ``min_error`` cm (0: all, without decoding them first) are refined together for ``steps`` Adam
+    steps at ``lr`` (:func:`fit_clip_wplus`, ``ref_error``), decoded and cross-faded with tent
+    weights that skip ``trim`` edge frames (:func:`blend_weights`). ``root`` 'input' keeps the
+    input's root trajectory (ground velocity, height) exactly and takes the pose (every rotation,
+    the root's included) and the contacts from the generator; 'model' takes the root from the
+    generator too. None takes the RECON_* defaults."""
+    if root not in ("input", "model"):
+        raise ValueError(f"root must be 'input' or 'model', got {root!r}")
+    steps = RECON_STEPS if steps is None else int(steps)
+    stride = RECON_STRIDE if stride is None else int(stride)
+    lr = RECON_LR if lr is None else lr
+    min_error = RECON_MIN_ERROR if min_error is None else min_error
+    ref_error = RECON_REF_ERROR if ref_error is None else ref_error
+    trim = RECON_TRIM if trim is None else int(trim)
+    if not 1 <= stride <= WIN:
+        raise ValueError(f"stride must lie in 1..{WIN}, got {stride}")
+    trim = max(0, min(trim, (WIN - stride) // 2))  # every frame keeps a window that weighs it
+    j, t = model.skeleton.num_joints, rep.shape[-1]
+    padded = pad_rep(rep, j)
+    quats = np.ascontiguousarray(np.moveaxis(padded[:j], -1, 0))
+    starts = window_starts(padded.shape[-1], WIN, stride)
+    windows = np.stack([padded[..., s:s + WIN] for s in starts])
+    weights = blend_weights(starts, t, padded.shape[-1], trim)
+    w = invert(model, torch.as_tensor(windows).float(), encoder)
+    if steps > 0 and min_error <= 0:  # every window refined: no need to decode the encoder's W+ first
+        w = fit_clip_wplus(model, windows, starts, quats, weights, w, steps, lr, ref_error=ref_error)
+        outs = model.synthesize_raw(w, fast=True).cpu().double().numpy()
+    else:
+        outs = model.synthesize_raw(w, fast=True).cpu().double().numpy()
+        if steps > 0:
+            err = window_errors_cm(outs, quats, starts, model.skeleton)
+            active = (err * weights).sum(1) / np.maximum(weights.sum(1), 1e-12) > min_error
+            if active.any():
+                w = fit_clip_wplus(model, windows, starts, quats, weights, w, steps, lr, active=active, fixed=outs,
+                                   ref_error=ref_error)
+                outs[active] = model.synthesize_raw(w[torch.as_tensor(active)], fast=True).cpu().double().numpy()
+    out = _crossfade_windows(outs, starts, weights, padded.shape[-1], j)
+    if root == "input":
+        out[j, :3] = padded[j, :3]
+    return out[..., :t], w, starts, seam_frames(weights, starts, t)
+
+
+def _crossfade_windows(outs: np.ndarray, starts: list[int], weights: np.ndarray, frames: int, j: int) -> np.ndarray:
+    """Generated windows (N, E, 4, 64) -> (E, 4, frames): quaternions sign-aligned and nlerped, the
+    rest averaged, with per-frame weights (N, 64); root velocities skip each window's frame 0
+    (windows are rebased: it holds no velocity) unless the window starts the clip."""
+    acc, wsum = np.zeros(outs.shape[1:3] + (frames,)), np.zeros(frames)
+    vacc, vsum = np.zeros((2, frames)), np.zeros(frames)
+    for s, o, wt in zip(starts, outs, weights):
+        o = o.copy()
+        o[:j] *= np.where((o[:j] * acc[:j, :, s:s + WIN]).sum(1, keepdims=True) < 0, -1.0, 1.0)
+        acc[..., s:s + WIN] += o * wt
+        wsum[s:s + WIN] += wt
+        wv = wt.copy()
+        wv[0] = wv[0] if s == 0 else 0.0
+        vacc[:, s:s + WIN] += o[j, [0, 2]] * wv
+        vsum[s:s + WIN] += wv
+    # frames no weight reaches (held frames past the clip's end) fall back to plain averages
+    out = acc / np.where(wsum > 0, wsum, 1.0)
+    out[:j] /= np.maximum(np.linalg.norm(out[:j], axis=1, keepdims=True), 1e-12)
+    out[j, [0, 2]] = vacc / np.where(vsum > 0, vsum, 1.0)
+    return out
+
+
+def reconstruct_clip(model, encoder, clip: Clip, steps: int | None = None, stride: int | None = None,
+                     root: str = "input", **options) -> Reconstruction:
+    """The whole clip through the generator (the default of ``modi invert`` and :func:`invert_clip`;
+    :func:`reconstruct_rep` has the options). With ``root`` 'input' the output's root positions are
+    the input's exactly."""
+    out, w, starts, seams = reconstruct_rep(model, encoder, to_rep(clip), steps, stride, root, **options)
+    rec = to_clip(out, model, clip.root_pos[0])
+    if root == "input":
+        rec = Clip(rec.quats, clip.root_pos.copy(), rec.contacts)
+    return Reconstruction(rec, frame_errors_cm(rec, clip, model.skeleton), w.cpu().numpy(), starts, seams)
+
+
 # --- applications ---------------------------------------------------------------------------------
 def invert_clip(model, encoder, clip: Clip, optimize: int = 0, from_encoder: bool = False) -> Clip:
-    """G(I(m)); with ``optimize`` > 0 Adam on W+ per window instead (init w̄, or the encoder's W+)."""
-    return to_clip(project(model, encoder, to_rep(clip), optimize, from_encoder), model, clip.root_pos[0])
+    """G(I(m)) of a whole clip: :func:`reconstruct_clip` (windows refined together, the input's root
+    trajectory kept). With ``optimize`` > 0 the earlier per-window path instead: Adam on each
+    window's W+ for that many steps (init w̄, or the encoder's W+), cross-faded by :func:`project`."""
+    if optimize:
+        return to_clip(project(model, encoder, to_rep(clip), optimize, from_encoder), model, clip.root_pos[0])
+    return reconstruct_clip(model, encoder, clip).clip
 
 
 def complete_windows(model, encoder, raw: np.ndarray, prefix: int) -> np.ndarray:
@@ -407,4 +628,4 @@ def edit_spatial(model, encoder, clip: Clip, joint: str | None = None, angle: fl
     """Make a roughly edited clip natural: G(I(m)). With ``joint`` the rough edit is applied here
     first (reference demo: RightArm / UpperArm +110° about y on the second half). Returns (out, edited)."""
     edited = rough_edit(clip, model, joint, angle, axis, frames) if joint else clip
-    return invert_clip(model, encoder, edited), edited
+    return to_clip(project(model, encoder, to_rep(edited)), model, edited.root_pos[0]), edited

@@ -1,5 +1,5 @@
-"""Encoder subcommands: train-encoder, eval-encoder and the BVH applications (invert, complete,
-inbetween, fuse, denoise, edit-spatial). Registered into ``modi`` by ``register(sub)``."""
+"""Encoder subcommands: train-encoder, eval-encoder, eval-clips and the BVH applications (invert,
+complete, inbetween, fuse, denoise, edit-spatial). Registered into ``modi`` by ``register(sub)``."""
 from __future__ import annotations
 
 import functools
@@ -19,6 +19,7 @@ from modi.cli.options import (
     data_path,
     float_in,
     fraction,
+    int_in,
     int_list,
     positive_float,
     positive_int,
@@ -27,6 +28,7 @@ from modi.cli.options import (
 from modi.errors import ModiError
 
 TASK_MASK = {"complete": "prefix", "inbetween": "inbetween"}
+INVERT_STEPS, INVERT_STRIDE = 1, 32  # shown in --help; the values are modi.apps.clips.RECON_STEPS / RECON_STRIDE
 
 
 def _clean_errors(fn):
@@ -131,6 +133,35 @@ def cmd_eval_encoder(args) -> int:
 
 
 @_clean_errors
+def cmd_eval_clips(args) -> int:
+    from modi.evaluation.clip_eval import data_jump_p99, load_clips, summarize, whole_clip_errors
+
+    set_threads(args.threads)
+    model, enc = _load(args)
+    clips = load_clips(args.input, model)
+    p99 = None
+    if not args.no_data:
+        from modi.data.dataset import load_dataset
+
+        p99 = data_jump_p99(model, load_dataset(data_path(args.data)))
+    out = []
+    for method in args.method or ["default"]:
+        rows = whole_clip_errors(model, enc, clips, method, p99)
+        out.append({"method": method, "summary": summarize(rows), "clips": rows})
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    for res in out:
+        print(f"method {res['method']}: " + ", ".join(f"{k} {v}" for k, v in res["summary"].items()))
+        for r in res["clips"]:
+            print(f"  {r['clip'][:44]:44s} {r['frames']:5d} fr  {r['err_cm']:6.2f} cm (world {r['world_cm']:6.2f})  "
+                  f"seam jump {r['seam_jump_max']:5.2f} (input {r['input_jump_at_seams']:5.2f}, p99 {r['p99']:.2f}, "
+                  f"{r['seams_visible']}/{r['seams']} visible)  {r['s_per_10s']:.2f} s / 10 s "
+                  f"(cpu {r['cpu_s_per_10s']:.2f})")
+    return 0
+
+
+@_clean_errors
 def cmd_app(args) -> int:
     from modi.apps import clips as apps
 
@@ -139,8 +170,13 @@ def cmd_app(args) -> int:
     clip = apps.load_clip(args.input, model)
     args._input_clip = clip
     extra = None
-    if args.cmd == "invert":
+    if args.cmd == "invert" and args.optimize:
         out = apps.invert_clip(model, enc, clip, optimize=args.optimize, from_encoder=args.from_encoder)
+    elif args.cmd == "invert":
+        rec = apps.reconstruct_clip(model, enc, clip, steps=args.steps, stride=args.stride, root=args.root)
+        out = rec.clip
+        print(f"fit: {rec.frame_error_cm.mean():.2f} cm mean joint error per frame (root-relative), worst frame "
+              f"{rec.frame_error_cm.max():.2f} cm; {len(rec.starts)} windows")
     elif args.cmd == "complete":
         out = apps.complete(model, enc, clip, args.prefix, args.frames)
     elif args.cmd == "inbetween":
@@ -230,10 +266,33 @@ def register(sub) -> None:
     adv.add_argument("--no-continuity", action="store_true", help="skip the prediction-from-prefix seam check")
     p.set_defaults(func=cmd_eval_encoder)
 
+    p = sub.add_parser("eval-clips", help="whole-clip reconstruction of BVH clips: joint error, seams, time",
+                       description="Reconstruct each BVH through the generator and report the mean per-frame joint "
+                                   "error (cm, root-relative), the velocity jump at window seams against the data's "
+                                   "99th percentile and seconds per 10 s of motion (wall and CPU).")
+    p.add_argument("input", nargs="+", help="input .bvh files")
+    p.add_argument("--method", action="append", default=None, metavar="SPEC",
+                   help="repeatable: default | windows | windows+N | key=value,... with keys steps, stride, root, "
+                        "lr, min_error, ref_error, trim (see modi.evaluation.clip_eval)")
+    _common(p)
+    add_data(p, "dataset file (the 99th percentile of its test windows' velocity jumps)")
+    p.add_argument("--no-data", action="store_true", help="take the 99th percentile from the clips themselves")
+    add_json(p)
+    p.set_defaults(func=cmd_eval_clips)
+
     p = _app(sub, "invert", "project a BVH into W+ and decode it: G(I(m))",
-             "Reconstruct a BVH clip with the generator: the encoder's W+ of each window, blended across seams.")
+             "Reconstruct a BVH clip with the generator: windows encoded into W+, refined together for a few "
+             "Adam steps and blended across seams; the input's root trajectory is kept (--root model: the "
+             "generator's).")
+    p.add_argument("--steps", type=count, default=None,
+                   help=f"Adam steps refining all windows together (0: the encoder alone; default: {INVERT_STEPS})")
+    p.add_argument("--stride", type=int_in(1, 64), default=None,
+                   help=f"frames between window starts (default: {INVERT_STRIDE})")
+    p.add_argument("--root", choices=["input", "model"], default="input",
+                   help="root trajectory (ground velocity, height) from the input or from the generator")
     p.add_argument("--optimize", type=count, default=0, metavar="STEPS",
-                   help="Adam steps on W+ (0: the encoder alone)")
+                   help="instead, the per-window path: Adam steps on each window's W+ from w̄ (the root from the "
+                        "generator)")
     p.add_argument("--from-encoder", action="store_true",
                    help="with --optimize: start the steps from the encoder's W+ (the world-space path is fitted too)")
     p = _app(sub, "complete", "prediction from a prefix: keep the first N frames, generate the rest",
