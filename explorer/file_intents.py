@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from modi import ModiError
 
 from .edit_intents import EditIntents
@@ -78,7 +80,9 @@ class FileIntents:
         if why:
             h.error(f"could not export {path}: {why}")
             return
-        h.worker.submit_request(ExportRequest(str(path), int(index), h.motion.batch))
+        stream = h.stream if h.motion.endless and h.stream.raw is not None else None
+        raw = None if stream is None else stream.raw.astype(np.float32)  # everything played so far and ahead
+        h.worker.submit_request(ExportRequest(str(path), int(index), h.motion.batch, raw))
 
     def export_video(self, path, frames: int = VIDEO_FRAMES.default, size=VIDEO_SIZE) -> None:
         """Record in a child process through the headless path (the window keeps running)."""

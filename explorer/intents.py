@@ -8,11 +8,14 @@ worker, the shown motion, messages), declared here so the intents need not impor
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from .requests import ModelInfo, MotionResult
 from .state import ExplorerState, Latent
 from .worker import Worker
+
+if TYPE_CHECKING:
+    from .continuous import ContinuousPlayback
 
 
 class Host(Protocol):
@@ -24,6 +27,7 @@ class Host(Protocol):
     motion: MotionResult | None
     aspect: float  # of the 3D view
     want_map: bool  # False headless: no map, no response curves
+    stream: ContinuousPlayback  # the shown motion's continuation (endless playback)
 
     @property
     def n_latent(self) -> int: ...

@@ -533,6 +533,8 @@ class Session:
 
         model = self.require_model()
         batch = req.batch if req.batch is not None else getattr(self.last_motion, "batch", None)
+        if req.raw is not None:  # endless playback: the whole continued motion, not its first window
+            batch = model.decode(req.raw)
         if batch is None:
             raise ModiError("nothing to export yet (no motion has been generated)")
         i = int(req.index)

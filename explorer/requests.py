@@ -73,6 +73,7 @@ class ExportRequest:
     path: str
     index: int = 0  # the character
     batch: MotionBatch | None = None  # None: the last motion the worker made
+    raw: np.ndarray | None = field(default=None, repr=False)  # (B, E, 4, T): a continued motion, exported whole
 
 
 @dataclass(frozen=True)

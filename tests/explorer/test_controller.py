@@ -221,7 +221,7 @@ def test_playback_is_time_based_and_loops(ctl):
     assert p.frame == 63 and not p.playing
 
 
-def test_continuous_playback_goes_on_past_the_window(ctl, tiny_encoder, monkeypatch):
+def test_continuous_playback_goes_on_past_the_window(ctl, tiny_encoder, monkeypatch, tmp_path):
     monkeypatch.setenv("MODI_ENCODER", str(tiny_encoder))
     p = ctl.state.playback
     assert p.continuous and ctl.motion.endless and ctl.n_frames == 64
@@ -240,6 +240,12 @@ def test_continuous_playback_goes_on_past_the_window(ctl, tiny_encoder, monkeypa
     hips = ctl.motion.joints[0, :, 0]
     step = np.linalg.norm(np.diff(hips, axis=0), axis=-1)
     assert step[56:].max() < 4 * step[:55].max() + 0.05
+    from modi.io.bvh import read_bvh
+
+    out = tmp_path / "endless.bvh"
+    ctl.files.export_bvh(out)  # the whole continued motion, not its first window
+    settle(ctl)
+    assert read_bvh(out).num_frames == ctl.n_frames
     ctl.set_continuous(False)
     settle(ctl)
     assert ctl.n_frames == 64 and not ctl.motion.endless and p.frame <= 63
