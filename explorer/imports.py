@@ -168,15 +168,18 @@ def optimise(model, raw: np.ndarray, steps: int = OPT_STEPS.default, chunk: int 
 def fit_errors(model, raw: np.ndarray, w_plus: np.ndarray) -> dict:
     """How closely G(W+) reproduces the rebased window raw (E, 4, 64): mean joint error in cm with
     the root aligned per frame (the pose) and without (the pose plus the trajectory), and the mean
-    joint-rotation error in degrees (modi.apps.inversion.pose_errors)."""
+    joint-rotation error in degrees (modi.apps.inversion.pose_errors); ``frame_cm`` is the pose
+    error of every frame (T,) (modi.frame_errors_cm), shown under the panel's fit line."""
     import torch
 
-    from modi import pose_errors
+    from modi import frame_errors_cm, pose_errors
 
     rec = model.synthesize_raw(torch.as_tensor(w_plus)[None])
-    err = pose_errors(rec, torch.as_tensor(raw)[None], model.skeleton)
+    gt = torch.as_tensor(raw)[None]
+    err = pose_errors(rec, gt, model.skeleton)
     return {"pose_cm": float(err["mpjpe_cm"][0]), "global_cm": float(err["mpjpe_global_cm"][0]),
-            "rot_deg": float(err["rot_deg"][0])}
+            "rot_deg": float(err["rot_deg"][0]),
+            "frame_cm": frame_errors_cm(rec, gt, model.skeleton)[0].numpy().astype(np.float32)}
 
 
 def encode_window(model, raw: np.ndarray, method: str, enc_cache: EncoderCache, encoder_path: str | None = None,

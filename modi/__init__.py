@@ -43,6 +43,7 @@ _EXPORTS = {
     "generate": "modi.apps.generate", "clean_batch": "modi.apps.footik",
     "MotionStream": "modi.apps.endless", "seam_jumps": "modi.apps.endless",
     "optimize_wplus": "modi.apps.inversion", "pose_errors": "modi.apps.inversion",
+    "frame_errors_cm": "modi.apps.inversion",
     "pad_rep": "modi.apps.clips", "load_clip": "modi.apps.clips", "save_clip": "modi.apps.clips",
     "invert_clip": "modi.apps.clips", "complete": "modi.apps.clips", "inbetween": "modi.apps.clips",
     "reconstruct_clip": "modi.apps.clips", "Reconstruction": "modi.apps.clips",

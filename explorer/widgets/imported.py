@@ -3,11 +3,25 @@ latent or as A / B (the file is opened in Files & export or dropped onto the win
 
 from __future__ import annotations
 
+import numpy as np
 from imgui_bundle import imgui
 
-from .common import UI, dim, dim_wrapped, record, same_line_if_fits, tip
+from .common import UI, dim, dim_wrapped, record, same_line_if_fits, tip, u32
 
 MODES = (("side_by_side", "side by side"), ("overlay", "overlay"), ("hidden", "hide original"))
+
+
+def fit_plot(ui: UI, frame_cm: np.ndarray, playhead: float) -> None:
+    """The reconstruction's pose error of every frame of the window (cm), the playhead marked."""
+    hi = max(float(frame_cm.max()), 1.0)
+    imgui.plot_lines("##fit_frames", frame_cm, 0, f"fit per frame: up to {hi:.1f} cm", 0.0, hi * 1.15,
+                     imgui.ImVec2(-1, ui.font_px * 2.6))
+    record(ui, "import_fit_plot")
+    a, b = imgui.get_item_rect_min(), imgui.get_item_rect_max()
+    x = a.x + (b.x - a.x) * min(max(playhead, 0.0), len(frame_cm) - 1) / max(len(frame_cm) - 1, 1)
+    imgui.get_window_draw_list().add_line(imgui.ImVec2(x, a.y), imgui.ImVec2(x, b.y), u32((1.0, 0.8, 0.2)), 1.5)
+    tip("Joint error of the reconstruction at each frame of the window (root-aligned, cm); the line is "
+        "the playhead. Peaks show where the model cannot follow the clip.")
 
 
 def draw(ui: UI) -> None:
@@ -66,5 +80,8 @@ def draw(ui: UI) -> None:
         tip("Mean joint error of the reconstruction against the original window: root-aligned per frame "
             "(the pose), and in world space (pose and trajectory); mean joint-rotation error. The encoder is "
             "fast and approximate; 'optimisation' in Files & export fits closer, taking seconds.")
+        frames = f.get("frame_cm")
+        if frames is not None and len(frames):
+            fit_plot(ui, np.asarray(frames, np.float32), ctl.state.playback.frame)
     if last is not None and last.note:
         dim_wrapped(last.note)

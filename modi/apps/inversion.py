@@ -27,6 +27,14 @@ def pose_errors(raw_pred: torch.Tensor, raw_gt: torch.Tensor, skeleton) -> dict[
     return {"mpjpe_cm": local, "mpjpe_global_cm": glob, "rot_deg": rot}
 
 
+def frame_errors_cm(raw_pred: torch.Tensor, raw_gt: torch.Tensor, skeleton) -> torch.Tensor:
+    """raw (B, E, 4, T) pairs -> (B, T) mean joint error per frame in cm, the root aligned per frame
+    (``pose_errors``' mpjpe_cm before its mean over frames)."""
+    p, g = torch.as_tensor(raw_pred).double().cpu(), torch.as_tensor(raw_gt).double().cpu()
+    jp, jg = _global_positions_cm(p, skeleton), _global_positions_cm(g, skeleton)
+    return ((jp - jp[..., :1, :]) - (jg - jg[..., :1, :])).norm(dim=-1).mean(dim=-1)
+
+
 def optimize_wplus(model, raw, steps: int = 1000, lr: float = 0.1, pos_weight: float = 3e-3,
                    init: torch.Tensor | None = None, mask: torch.Tensor | None = None, batch: int = 32,
                    progress: bool = False, schedule: bool = True, global_weight: float = 0.0) -> torch.Tensor:

@@ -98,6 +98,7 @@ def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
     assert fit["pose_cm"] == pytest.approx(float(want_err["mpjpe_cm"][0]), rel=1e-6)
     assert fit["global_cm"] == pytest.approx(float(want_err["mpjpe_global_cm"][0]), rel=1e-6)
     assert fit["pose_cm"] > 0 and fit["rot_deg"] > 0
+    assert fit["frame_cm"].shape == (64,) and fit["frame_cm"].mean() == pytest.approx(fit["pose_cm"], rel=1e-5)
     # reconstruction + the original beside it, both 64 frames, finite
     mo = ctl.motion
     assert mo.roles == ["main", "original"] and mo.joints.shape[:2] == (2, 64) and np.isfinite(mo.joints).all()
