@@ -360,6 +360,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", help="headless: record an mp4 (even sizes)")
     p.add_argument("--frames", type=int, default=VIDEO_FRAMES.default,
                    help=f"headless video: number of frames (default {VIDEO_FRAMES.default})")
+    p.add_argument("--bench-ui", action="store_true",
+                   help="measure frame times of the window while the model works (dragging ψ, a crowd, endless "
+                        "playback, a map build) and exit; see explorer.bench_ui")
+    p.add_argument("--json", action="store_true", help="with --bench-ui: print one JSON object")
     p.add_argument("--test-script", help=argparse.SUPPRESS)
     p.add_argument("--test-report", help=argparse.SUPPRESS)
     return p
@@ -395,6 +399,10 @@ def main(argv: list[str] | None = None) -> int:
                 from .testing import run_script
 
                 run_script(app, args.test_script, args.test_report)
+            elif args.bench_ui:
+                from .bench_ui import run_bench
+
+                return run_bench(app, args.json)
             else:
                 app.run()
         finally:

@@ -148,8 +148,8 @@ class Runner:
         self.app.frame()
         t = np.asarray(times)
         return {"frames": len(t), "mean_ms": float(t.mean() * 1000), "p95_ms": float(np.percentile(t, 95) * 1000),
-                "max_ms": float(t.max() * 1000), "fps_mean": float(1 / t.mean()),
-                "motions_shown_during_drag": len(versions)}
+                "p99_ms": float(np.percentile(t, 99) * 1000), "max_ms": float(t.max() * 1000),
+                "fps_mean": float(1 / t.mean()), "motions_shown_during_drag": len(versions)}
 
     def click_widget(self, name: str) -> None:
         """Press and release the left button at the centre of a widget recorded this frame."""
@@ -246,15 +246,19 @@ class Runner:
 
 
 def run_script(app, script_path: str, report_path: str | None) -> dict:
-    steps = json.loads(open(script_path).read())
+    report = run_script_steps(app, json.loads(open(script_path).read()))
+    if report_path:
+        with open(report_path, "w") as f:
+            json.dump(report, f, indent=1, default=str)
+    return report
+
+
+def run_script_steps(app, steps: list[dict]) -> dict:
+    """Run the steps; the report (errors of the run included, never raised)."""
     runner = Runner(app)
     try:
         for s in steps:
             runner.report["steps"].append(runner.step(s))
     except Exception as exc:  # reported, and the test fails on it
         runner.report["errors"].append(f"{type(exc).__name__}: {exc}")
-    report = runner.finish()
-    if report_path:
-        with open(report_path, "w") as f:
-            json.dump(report, f, indent=1, default=str)
-    return report
+    return runner.finish()
