@@ -81,6 +81,8 @@ class FileIntents:
             h.error(f"could not export {path}: {why}")
             return
         stream = h.stream if h.motion.endless and h.stream.raw is not None else None
+        if stream is not None and stream.known < h.motion.n_frames:
+            stream = None  # not continued yet: the stream holds less than the window shown
         raw = None if stream is None else stream.raw.astype(np.float32)  # everything played so far and ahead
         h.worker.submit_request(ExportRequest(str(path), int(index), h.motion.batch, raw))
 
