@@ -157,6 +157,19 @@ def draw(ui: UI) -> None:
 _COLOUR_NAMES = {"cluster": "K-means cluster", "attribute": "attribute score", "action": "predicted action"}
 
 
+def _combo(label: str, width: float, names: dict, options, current: str, disabled: str | None) -> str | None:
+    """A combo of ``options`` shown by ``names``, ``disabled`` greyed out; the option picked this frame."""
+    picked = None
+    imgui.set_next_item_width(width)
+    if imgui.begin_combo(label, names[current]):
+        for opt in options:
+            flags = imgui.SelectableFlags_.disabled if opt == disabled else 0
+            if imgui.selectable(names[opt], opt == current, flags)[0]:
+                picked = opt
+        imgui.end_combo()
+    return picked
+
+
 def _space_and_colour(ui: UI) -> None:
     """'map of' (the space) and 'colour' (mode, attribute) choices."""
     ctl, m = ui.ctl, ui.ctl.state.map
@@ -164,24 +177,16 @@ def _space_and_colour(ui: UI) -> None:
     no_clf = mm is not None and not mm.has_actions
     imgui.text("map of")
     imgui.same_line()
-    imgui.set_next_item_width(ui.font_px * 9)
-    if imgui.begin_combo("##space", SPACE_NAMES[m.space]):
-        for sp in MAP_SPACES:
-            off = sp == "classifier" and no_clf
-            if imgui.selectable(SPACE_NAMES[sp], sp == m.space, imgui.SelectableFlags_.disabled if off else 0)[0]:
-                ctl.set_map_space(sp)
-        imgui.end_combo()
+    pick = _combo("##space", ui.font_px * 9, SPACE_NAMES, MAP_SPACES, m.space, "classifier" if no_clf else None)
+    if pick is not None:
+        ctl.set_map_space(pick)
     tip("what is embedded and clustered: the latents W, or what the motions do (the evaluation classifier's "
         "features of each sample's motion, or its attribute scores)" + (f"\n{mm.note}" if no_clf else ""))
     imgui.text("colour")
     imgui.same_line()
-    imgui.set_next_item_width(ui.font_px * 8)
-    if imgui.begin_combo("##colour", _COLOUR_NAMES[m.colour]):
-        for mode in MAP_COLOURS:
-            off = mode == "action" and no_clf
-            if imgui.selectable(_COLOUR_NAMES[mode], mode == m.colour, imgui.SelectableFlags_.disabled if off else 0)[0]:
-                ctl.set_map_colouring(mode)
-        imgui.end_combo()
+    pick = _combo("##colour", ui.font_px * 8, _COLOUR_NAMES, MAP_COLOURS, m.colour, "action" if no_clf else None)
+    if pick is not None:
+        ctl.set_map_colouring(pick)
     if m.colour == "attribute":
         from modi import ATTRIBUTES
 

@@ -108,6 +108,17 @@ class ToMotion(nn.Module):
         return out
 
 
+def broadcast_wplus(w: torch.Tensor, n_latent: int, latent_dim: int) -> torch.Tensor:
+    """(B, D) W, (B, 1, D) or (B, n_latent, D) W+ -> (B, n_latent, D) (a view where possible)."""
+    if w.dim() == 2:
+        return w.unsqueeze(1).expand(-1, n_latent, -1)
+    if w.dim() == 3 and w.shape[1] == 1:
+        return w.expand(-1, n_latent, -1)
+    if w.dim() != 3 or w.shape[1] != n_latent:
+        raise ValueError(f"expected W (B, {latent_dim}) or W+ (B, {n_latent}, D), got {tuple(w.shape)}")
+    return w
+
+
 class Generator(nn.Module):
     """W+ (B, n_latent, D) -> motion (B, E, K, T) in normalised space (finest level)."""
 
@@ -167,14 +178,7 @@ class Generator(nn.Module):
 
     def broadcast(self, w: torch.Tensor) -> torch.Tensor:
         """(B, D) W or (B, n_latent, D) W+ -> (B, n_latent, D)."""
-        if w.dim() == 2:
-            return w.unsqueeze(1).expand(-1, self.n_latent, -1)
-        if w.dim() == 3 and w.shape[1] == 1:
-            return w.expand(-1, self.n_latent, -1)
-        if w.dim() != 3 or w.shape[1] != self.n_latent:
-            raise ValueError(f"expected W (B, {self.cfg.latent_dim}) or W+ (B, {self.n_latent}, D), "
-                             f"got {tuple(w.shape)}")
-        return w
+        return broadcast_wplus(w, self.n_latent, self.cfg.latent_dim)
 
     def mix(self, w1: torch.Tensor, w2: torch.Tensor, crossover: int) -> torch.Tensor:
         """W+ with slots [0, crossover) from w1 and the rest from w2 (each (B, D) or W+)."""

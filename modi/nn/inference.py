@@ -30,7 +30,7 @@ import time
 import torch
 import torch.nn.functional as F
 
-from modi.nn.generator import Generator, PoolUp
+from modi.nn.generator import Generator, PoolUp, broadcast_wplus
 from modi.nn.layers import SQRT2, fused_leaky_relu, gaussian_time_matrix, upsample_time
 from modi.nn.skeleton_conv import SkeletonConv, SkeletonUpConv
 
@@ -300,14 +300,7 @@ class InferenceGenerator:
 
     def broadcast(self, w: torch.Tensor) -> torch.Tensor:
         """(B, D) or (B, 1, D) or (B, n_latent, D) -> (B, n_latent, D) (a view where possible)."""
-        if w.dim() == 2:
-            return w.unsqueeze(1).expand(-1, self.n_latent, -1)
-        if w.dim() == 3 and w.shape[1] == 1:
-            return w.expand(-1, self.n_latent, -1)
-        if w.dim() != 3 or w.shape[1] != self.n_latent:
-            raise ValueError(f"expected W (B, {self.cfg.latent_dim}) or W+ (B, {self.n_latent}, D), "
-                             f"got {tuple(w.shape)}")
-        return w
+        return broadcast_wplus(w, self.n_latent, self.cfg.latent_dim)
 
     def styles(self, w: torch.Tensor) -> torch.Tensor:
         """W (B, D) or W+ (B, n_latent, D) -> (S, B) folded styles of every layer (rows ``style_rows``)."""
