@@ -26,7 +26,7 @@ from .params import VIDEO_FRAMES
 class App:
     """One glfw window with the 3D view, the map and the panels (see the module docstring)."""
 
-    def __init__(self, ckpt: str, state=None, size=(1280, 720), visible: bool = True):
+    def __init__(self, ckpt: str, state=None, size=(1280, 720), visible: bool = True, in_process: bool = False):
         import glfw  # before imgui_bundle, so the pip glfw library is the one in use
         import moderngl
         from imgui_bundle import imgui
@@ -74,8 +74,9 @@ class App:
         imgui.get_style().set_color_(imgui.Col_.window_bg, imgui.ImVec4(bg.x, bg.y, bg.z, 1.0))  # opaque panels
         self._style_scale = 1.0
 
-        self.session = Session()
-        self.worker = make_worker(self.session, rest={"motion": 1.5})
+        # the model runs in a child process (the UI never waits on it); in_process: a thread here
+        self.session = Session() if in_process else None
+        self.worker = make_worker(self.session, rest={"motion": 1.5}, process=not in_process)
         self.ctl = Controller(state or ExplorerState(), self.worker)
         self.ui = UI(self.ctl)
         self.scene = SceneRenderer(self.ctx)
@@ -344,7 +345,8 @@ class App:
 
     def close(self) -> None:
         self.worker.close()
-        self.session.close()
+        if self.session is not None:
+            self.session.close()
         self.impl.shutdown()
         self.glfw.destroy_window(self.window)
         self.glfw.terminate()
@@ -364,6 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="measure frame times of the window while the model works (dragging ψ, a crowd, endless "
                         "playback, a map build) and exit; see explorer.bench_ui")
     p.add_argument("--json", action="store_true", help="with --bench-ui: print one JSON object")
+    p.add_argument("--in-process", action="store_true",
+                   help="run the model in a thread of the window's process instead of a child process")
     p.add_argument("--test-script", help=argparse.SUPPRESS)
     p.add_argument("--test-report", help=argparse.SUPPRESS)
     return p
@@ -393,7 +397,7 @@ def main(argv: list[str] | None = None) -> int:
         from .state import load_state
 
         state = load_state(args.state) if args.state else None
-        app = App(ckpt, state, size)
+        app = App(ckpt, state, size, in_process=args.in_process)
         try:
             if args.test_script:
                 from .testing import run_script

@@ -137,6 +137,9 @@ class Controller:
         self.edits.request_curve()
 
     def _on_result(self, r) -> None:
+        if r.kind == "worker":  # the model process died and was started again (explorer.process_worker)
+            self.error(r.error)
+            return
         if r.kind == "load":
             if r.error:
                 self.error(r.error)

@@ -552,16 +552,32 @@ class Session:
             self.embedder.stop()
 
 
-def make_worker(session: Session, rest: dict | None = None) -> Worker:
+# kind -> (lane, the Session method that runs it)
+JOBS = {"load": ("fast", "load"), "motion": ("fast", "motion"), "export": ("fast", "export_bvh"),
+        "map": ("slow", "build_map"), "import": ("import", "import_clip"), "curve": ("edit", "curve"),
+        "directions": ("directions", "fit_directions"), "extend": ("stream", "extend")}
+
+
+def session_jobs(session: Session) -> dict:
+    """kind -> (lane, fn(request, ctx)): every job of the explorer, each checking its request type."""
+    return {kind: (lane, typed_job(kind, getattr(session, name))) for kind, (lane, name) in JOBS.items()}
+
+
+def make_worker(session: Session | None = None, rest: dict | None = None, process: bool = False) -> Worker:
     """The explorer's worker; rest e.g. {"motion": 0.6} paces back-to-back motions (see Worker);
     response curves are always paced (1.0) so a slider drag never hands the CPU to them.  Each job
-    takes its typed request (explorer.requests); any other payload is an error result naming both."""
-    jobs = {"load": ("fast", session.load), "motion": ("fast", session.motion),
-            "export": ("fast", session.export_bvh), "map": ("slow", session.build_map),
-            "import": ("import", session.import_clip), "curve": ("edit", session.curve),
-            "directions": ("directions", session.fit_directions), "extend": ("stream", session.extend)}
-    return Worker({kind: (lane, typed_job(kind, fn)) for kind, (lane, fn) in jobs.items()},
-                  rest={"curve": 1.0, **(rest or {})})
+    takes its typed request (explorer.requests); any other payload is an error result naming both.
+
+    process=True: the jobs run in a child process that owns its own Session (the UI process then
+    never shares the GIL with the model; explorer.process_worker); ``session`` must be None."""
+    rest = {"curve": 1.0, **(rest or {})}
+    if process:
+        if session is not None:
+            raise ValueError("make_worker(process=True) runs its own Session in the child process")
+        from .process_worker import ProcessWorker
+
+        return ProcessWorker(rest=rest)
+    return Worker(session_jobs(session or Session()), rest=rest)
 
 
 def typed_job(kind: str, fn):

@@ -10,6 +10,7 @@ can ask ``ctx.cancelled()`` whether a newer request of its kind is waiting.
     w = Worker({"motion": ("fast", fn)});  v = w.submit("motion", payload);  ...;  w.poll()
 
 The explorer's payloads are the typed requests of ``explorer.requests`` (``submit_request``).
+``explorer.process_worker.ProcessWorker`` is this Worker with every job run in a child process.
 """
 
 from __future__ import annotations
@@ -59,6 +60,11 @@ class JobContext:
     def cancelled(self) -> bool:
         with self.worker._lock:
             return self.kind in self.worker._pending or self.worker._closing
+
+    def closing(self) -> bool:
+        """True once Worker.close() was called."""
+        with self.worker._lock:
+            return self.worker._closing
 
 
 class Worker:
