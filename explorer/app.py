@@ -33,7 +33,7 @@ class App:
         from imgui_bundle.python_backends.glfw_backend import GlfwRenderer
 
         from .controller import Controller
-        from .jobs import Session, make_worker
+        from .jobs import Session, make_worker, worker_rest
         from .render.map_view import MapRenderer
         from .render.scene import SceneRenderer
         from .state import ExplorerState
@@ -76,7 +76,12 @@ class App:
 
         # the model runs in a child process (the UI never waits on it); in_process: a thread here
         self.session = Session() if in_process else None
-        self.worker = make_worker(self.session, rest={"motion": 1.5}, process=not in_process)
+        if in_process:
+            self.worker = make_worker(self.session, rest={"motion": 1.5})
+        else:
+            from .process_worker import ProcessWorker
+
+            self.worker = ProcessWorker(rest=worker_rest({"motion": 1.5}))
         self.ctl = Controller(state or ExplorerState(), self.worker)
         self.ui = UI(self.ctl)
         self.scene = SceneRenderer(self.ctx)

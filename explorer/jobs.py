@@ -563,21 +563,17 @@ def session_jobs(session: Session) -> dict:
     return {kind: (lane, typed_job(kind, getattr(session, name))) for kind, (lane, name) in JOBS.items()}
 
 
-def make_worker(session: Session | None = None, rest: dict | None = None, process: bool = False) -> Worker:
-    """The explorer's worker; rest e.g. {"motion": 0.6} paces back-to-back motions (see Worker);
-    response curves are always paced (1.0) so a slider drag never hands the CPU to them.  Each job
-    takes its typed request (explorer.requests); any other payload is an error result naming both.
+def make_worker(session: Session | None = None, rest: dict | None = None) -> Worker:
+    """The explorer's worker (threads of this process); rest e.g. {"motion": 0.6} paces back-to-back
+    motions (see Worker); response curves are always paced (1.0) so a slider drag never hands the
+    CPU to them.  Each job takes its typed request (explorer.requests); any other payload is an
+    error result naming both.  The window runs the same jobs in a child process instead:
+    ``explorer.process_worker.ProcessWorker(rest=worker_rest(rest))``."""
+    return Worker(session_jobs(session or Session()), rest=worker_rest(rest))
 
-    process=True: the jobs run in a child process that owns its own Session (the UI process then
-    never shares the GIL with the model; explorer.process_worker); ``session`` must be None."""
-    rest = {"curve": 1.0, **(rest or {})}
-    if process:
-        if session is not None:
-            raise ValueError("make_worker(process=True) runs its own Session in the child process")
-        from .process_worker import ProcessWorker
 
-        return ProcessWorker(rest=rest)
-    return Worker(session_jobs(session or Session()), rest=rest)
+def worker_rest(rest: dict | None = None) -> dict:
+    return {"curve": 1.0, **(rest or {})}
 
 
 def typed_job(kind: str, fn):
