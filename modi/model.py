@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from modi.errors import CheckpointError, ModiError
-from modi.io.checkpoint import file_hash, load_checkpoint, unprefixed
+from modi.io.checkpoint import file_hash, load_checkpoint, nonfinite_tensor, unprefixed, weights_problem
 from modi.motion.hierarchy import build_hierarchy
 from modi.motion.normalization import Normalizer
 from modi.motion.representation import Clip, clip_fk, clip_to_bvh, live_feature_mask, split_representation
@@ -66,6 +66,7 @@ def _show(v) -> str:
 
 _CONFIG_INTS = {"latent_dim": 1, "n_mlp": 0, "n_inplace": 0, "frames": 1, "features": 1}  # name -> least value
 _MAX_LAYERS = 64  # n_mlp, n_inplace and levels: module counts, bounded before anything is built
+_MAX_OFFSET = 1e9  # bone lengths in BVH units
 _CONFIG_CHOICES = {"arch": ("skeleton", "non-skeleton"), "scaler": ("conv", "pool")}
 
 
@@ -95,6 +96,8 @@ def _statistics_problem(cfg: ModelConfig, skeleton: Skeleton, normalizer: Normal
     j = skeleton.num_joints
     if not all(0 <= f < j for f in skeleton.feet):
         return f"skeleton feet {skeleton.feet} are not joints of its {j}"
+    if not (np.abs(skeleton.offsets) < _MAX_OFFSET).all():  # also NaN: FK in float32 would overflow or NaN
+        return f"skeleton offsets must be finite numbers below {_MAX_OFFSET:g} in size"
     order = skeleton.rotation_order
     if not isinstance(order, str) or sorted(order.upper()) != ["X", "Y", "Z"]:
         return f"skeleton rotation_order must be a permutation of XYZ, got {_show(order)}"
@@ -180,19 +183,6 @@ def _size_problem(cfg: ModelConfig, state: dict[str, torch.Tensor]) -> str | Non
     return None
 
 
-def _weights_problem(shapes: dict[str, tuple], state: dict[str, torch.Tensor]) -> str | None:
-    """The first difference between the weights a config needs (name -> shape) and ``state``."""
-    wrong = [k for k in shapes if k in state and tuple(state[k].shape) != shapes[k]]
-    missing = [k for k in shapes if k not in state]
-    extra = [k for k in state if k not in shapes]
-    for keys, say in ((wrong, lambda k: f"g_ema.{k} has shape {tuple(state[k].shape)}, the config needs "
-                                        f"{shapes[k]}"),
-                      (missing, lambda k: f"g_ema.{k} is missing"), (extra, lambda k: f"unexpected g_ema.{_show(k)}")):
-        if keys:
-            return say(keys[0]) + (f" (and {len(keys) - 1} more)" if len(keys) > 1 else "")
-    return None
-
-
 def _weights_key(tensors) -> tuple:
     """Changes whenever one of ``tensors`` is written to or moved."""
     return tuple((t.data_ptr(), t._version) for t in tensors)
@@ -225,7 +215,7 @@ class Model:
             G = build_generator(cfg, skeleton).to(device)
         except (ValueError, TypeError, IndexError, RuntimeError, ModiError) as exc:
             raise CheckpointError(f"{path}: the stored config/skeleton make no generator: {_one_line(exc)}") from exc
-        problem = _weights_problem({k: tuple(v.shape) for k, v in G.state_dict().items()}, state)
+        problem = weights_problem(G.state_dict(), state, "g_ema")
         if problem:
             raise CheckpointError(f"{path}: weights do not fit the stored config/skeleton: {problem}")
         try:
@@ -233,10 +223,15 @@ class Model:
         except RuntimeError as exc:
             raise CheckpointError(f"{path}: weights do not fit the stored config/skeleton: {_one_line(exc)}") from exc
         w_avg = tensors.get("w_avg")
+        if w_avg is not None and (tuple(w_avg.shape) != (cfg.latent_dim,) or not w_avg.is_floating_point()):
+            raise CheckpointError(f"{path}: w_avg is {str(w_avg.dtype).replace('torch.', '')} of shape "
+                                  f"{tuple(w_avg.shape)}, expected floating-point ({cfg.latent_dim},)")
+        bad = nonfinite_tensor({**{f"g_ema.{k}": v for k, v in G.state_dict().items()},
+                                **({"w_avg": w_avg.float()} if w_avg is not None else {})})
+        if bad:
+            raise CheckpointError(f"{path}: weight {bad} contains NaN or Inf (a damaged file or a diverged run)")
         if w_avg is None:
             w_avg = G.mean_latent()
-        elif tuple(w_avg.shape) != (cfg.latent_dim,):
-            raise CheckpointError(f"{path}: w_avg has shape {tuple(w_avg.shape)}, expected ({cfg.latent_dim},)")
         return cls(G, skeleton, normalizer, w_avg.float().to(device), meta, str(path))
 
     @property

@@ -8,7 +8,8 @@ accepts it) to the first thing that uses what was loaded:
              ``read_generator_start``
 * ``state``: explorer state JSON -> ``load_state`` (+ a save/load round trip of what it accepted)
 * ``data``:  a prepared dataset (.npz) -> ``load_dataset`` (+ labels and normalisation of a window)
-* ``enc``:   an encoder file (safetensors) -> ``load_encoder`` (opt-in, ``--enc N``: not hardened yet)
+* ``enc``:   an encoder file (safetensors) -> ``load_encoder`` (with or without the generator check)
+             + one inversion
 
 Known problems outside the loaders are counted as ``known``, not as failures (today: NaN from a finite file).
 
@@ -17,7 +18,7 @@ The only acceptable outcomes of a case are success or the project's own clear er
 names the file. Anything else is a failure, and so is a case that runs over 5 s (a hang), grows the
 peak memory by more than 256 MB (an allocation sized from the file) or unpickles anything.
 
-    python3 tests/fuzz.py --bvh 10000 --ckpt 1000 --state 1000 --data 1000 --seed 0 [--json]
+    python3 tests/fuzz.py --bvh 10000 --ckpt 1000 --state 1000 --data 1000 --enc 1000 --seed 0 [--json]
 
 Case ``i`` of kind ``k`` uses ``random.Random(f"{seed}:{k}:{i}")``, so ``--only k:i`` replays one case
 and ``--save DIR`` keeps the inputs of the failing ones. Exit status 1 if any case failed or hung.
@@ -56,8 +57,7 @@ REPO = HERE.parent
 if str(HERE) not in sys.path:  # run as a script: tests/ holds synth.py
     sys.path.insert(0, str(HERE))
 
-KINDS = ("bvh", "ckpt", "state", "data", "enc")  # enc (encoder files) is opt-in: modi/nn/encoder.py is not
-#                                                   hardened yet, so its cases fail (--enc N runs them)
+KINDS = ("bvh", "ckpt", "state", "data", "enc")
 CASE_TIMEOUT_S = 5.0
 RSS_JUMP_MB = 256.0          # one case raising the peak RSS by this much allocated from a size in the file
 WATCHDOG_S = 60.0            # a case stuck in C code past this dumps its traceback and ends the run
@@ -666,7 +666,7 @@ def mutate_ckpt(rng: random.Random, seeds: list[bytes]) -> tuple[bytes, str]:
     tensor_keys = [k for k in header if k != "__metadata__"]
     op = rng.choice(["bytes", "bytes", "header_len", "header_text", "dtype_raw", "shape_raw", "offsets_raw",
                      "drop_raw", "dtype", "shape", "missing", "extra", "format", "meta_text", "meta_json",
-                     "meta_json", "meta_json", "metadata_type", "garbage"])
+                     "meta_json", "meta_json", "metadata_type", "garbage", "nonfinite"])
     if op == "bytes":
         out = blob
         for _ in range(rng.choice([1, 1, 2, 4])):
@@ -717,6 +717,16 @@ def mutate_ckpt(rng: random.Random, seeds: list[bytes]) -> tuple[bytes, str]:
     if op == "dtype":
         k = rng.choice(tensor_keys)
         tensors[k] = tensors[k].astype(rng.choice(list(ST_DTYPES.values())))
+    elif op == "nonfinite":  # a weight with NaN / Inf in it (a diverged run): refused at load
+        k = rng.choice([kk for kk in tensor_keys if tensors[kk].dtype.kind == "f" and tensors[kk].size])
+        t = tensors[k].copy()
+        bad = rng.choice([np.nan, np.inf, -np.inf])
+        if rng.random() < 0.5:
+            t.reshape(-1)[rng.randrange(t.size)] = bad
+        else:
+            t[...] = bad
+        tensors[k] = t
+        k = f"{k}={bad}"
     elif op == "shape":
         k = rng.choice(tensor_keys)
         t = tensors[k]
@@ -942,6 +952,7 @@ class Fixtures:
     data_seeds: list
     enc_seeds: list = field(default_factory=list)
     model: object = None  # the generator the encoder seeds belong to
+    window: object = None  # one real window (1, E, 4, T) of the dataset, for the encoder to invert
 
 
 def make_fixtures(work: Path, kinds) -> Fixtures:
@@ -985,11 +996,16 @@ def make_fixtures(work: Path, kinds) -> Fixtures:
     fx = Fixtures(work, bvh_seeds, skeleton, ckpt_seeds, state_seeds() if "state" in kinds else [], data_seeds)
     if "enc" in kinds:
         from modi.model import Model
-        from modi.nn.encoder import build_encoder, save_encoder
+        from modi.nn.encoder import EncoderConfig, build_encoder, save_encoder
 
         fx.model = Model.load(work / "gen16.safetensors")
         save_encoder(work / "enc.safetensors", build_encoder(fx.model), fx.model)
-        fx.enc_seeds = [(work / "enc.safetensors").read_bytes()]
+        torch.manual_seed(1)  # one with finer levels and a small head, exported in fp16
+        fine = EncoderConfig(reduce=8, hidden=32, fine=1, fine_reduce=4, mask="prefix:8-56", unmasked=0.5)
+        save_encoder(work / "enc-fine32.safetensors", build_encoder(fx.model, fine), fx.model)
+        export_generator(work / "enc-fine32.safetensors", work / "enc-fine16.safetensors", half=True)
+        fx.enc_seeds = [(work / n).read_bytes() for n in ("enc.safetensors", "enc-fine16.safetensors")]
+        fx.window = torch.as_tensor(load_dataset(ds_path).train[:1])
     return fx
 
 
@@ -1039,7 +1055,9 @@ def ckpt_probes(fx: Fixtures, rng: random.Random, payload: bytes, path: Path) ->
     def use():
         model = holder.get("model")
         if model is not None:
-            model.synthesize(model.sample_w([0], truncation=0.7))
+            motion = model.synthesize(model.sample_w([0], truncation=0.7))
+            if not np.isfinite(motion.joints).all():
+                raise AssertionError("an accepted checkpoint made NaN/Inf motion")
 
     return [Probe("Model.load", load), Probe("Model.synthesize", use, strict=True),
             Probe("read_generator_start", lambda: read_generator_start(path, fx.skeleton))], [str(path)]
@@ -1088,10 +1106,25 @@ def data_probes(fx: Fixtures, rng: random.Random, payload: bytes, path: Path) ->
 
 
 def enc_probes(fx: Fixtures, rng: random.Random, payload: bytes, path: Path) -> tuple[list[Probe], list[str]]:
-    from modi.nn.encoder import load_encoder
+    import torch
+
+    from modi.nn.encoder import invert, load_encoder
 
     path.write_bytes(payload)
-    return [Probe("load_encoder", lambda: load_encoder(path, fx.model, any_generator=True))], [str(path)]
+    any_generator = rng.random() < 0.5  # the generator check (hash / fingerprint read from the file) or not
+    holder = {}
+
+    def load():
+        holder["enc"] = load_encoder(path, fx.model, any_generator=any_generator)
+
+    def use():
+        enc = holder.get("enc")
+        if enc is not None:
+            w = invert(fx.model, fx.window, enc)
+            if not torch.isfinite(w).all():
+                raise AssertionError("an accepted encoder made NaN/Inf latents")
+
+    return [Probe("load_encoder", load), Probe("invert", use, strict=True)], [str(path)]
 
 
 MUTATORS = {"bvh": (mutate_bvh, "bvh_seeds", bvh_probes, ".bvh"),
@@ -1264,7 +1297,7 @@ def format_report(report: dict, verbose: bool = False) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    for kind, default in (("bvh", 10_000), ("ckpt", 1000), ("state", 1000), ("data", 1000), ("enc", 0)):
+    for kind, default in (("bvh", 10_000), ("ckpt", 1000), ("state", 1000), ("data", 1000), ("enc", 1000)):
         ap.add_argument(f"--{kind}", type=int, default=default, help=f"mutated {kind} cases (default {default})")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true", help="print the report as JSON")

@@ -1,7 +1,7 @@
-"""The loader fuzz harness (tests/fuzz.py) in small: a few hundred mutated BVH, checkpoint, explorer state
-and dataset files reach the real loaders and each ends in success or the project's one-line error naming
-the file: no leaked exception, no hang, no allocation sized by the file, nothing unpickled. The full run:
-``python3 tests/fuzz.py --bvh 10000 --ckpt 1000 --state 1000 --data 1000 --seed 0``."""
+"""The loader fuzz harness (tests/fuzz.py) in small: a few hundred mutated BVH, checkpoint, explorer state,
+dataset and encoder files reach the real loaders and each ends in success or the project's one-line error
+naming the file: no leaked exception, no hang, no allocation sized by the file, nothing unpickled. The full
+run: ``python3 tests/fuzz.py --bvh 10000 --ckpt 1000 --state 1000 --data 1000 --enc 1000 --seed 0``."""
 from __future__ import annotations
 
 import pickle
@@ -13,7 +13,7 @@ from fuzz import KindStats, Probe, address_space_cap, format_report, run_case, r
 
 from modi.errors import BVHError
 
-SMALL_RUN = {"bvh": 200, "ckpt": 50, "state": 120, "data": 80}
+SMALL_RUN = {"bvh": 200, "ckpt": 50, "state": 120, "data": 80, "enc": 60}
 
 
 def test_small_fuzz_run_has_no_failures_or_hangs(tmp_path):

@@ -39,13 +39,54 @@ def load_checkpoint(path, device: str | torch.device = "cpu") -> tuple[dict[str,
         raise CheckpointError(f"{path}: not a readable checkpoint (truncated or not safetensors): {exc}") from exc
     if header.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a MoDi checkpoint (format {header.get('format')!r})")
+    if "meta" not in header:
+        raise CheckpointError(f"{path}: checkpoint metadata is damaged: its header has no 'meta' entry")
     try:
         meta = json.loads(header["meta"])
-    except (KeyError, ValueError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:
         raise CheckpointError(f"{path}: checkpoint metadata is damaged: {type(exc).__name__}: {exc}") from exc
     if not isinstance(meta, dict):
         raise CheckpointError(f"{path}: checkpoint metadata is damaged: a JSON {type(meta).__name__}, not an object")
     return tensors, meta
+
+
+def show_value(v, limit: int = 40) -> str:
+    """A value read from a file, for a one-line message: its repr, cut to ``limit`` characters."""
+    text = repr(v)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _name(key: str) -> str:
+    return key if key.isprintable() and len(key) <= 80 else show_value(key)
+
+
+def weights_problem(own: dict[str, torch.Tensor], state: dict[str, torch.Tensor], prefix: str) -> str | None:
+    """The first difference between a module's weights (its ``state_dict()``) and ``state`` read from a
+    file: a wrong shape, a missing or unexpected name, an integer or bool tensor for a floating-point
+    weight; or None."""
+    wrong = [k for k in own if k in state and state[k].shape != own[k].shape]
+    missing = [k for k in own if k not in state]
+    extra = [k for k in state if k not in own]
+    dtype = [k for k in own if k in state and own[k].is_floating_point() and not state[k].is_floating_point()]
+    for keys, say in ((wrong, lambda k: f"{prefix}.{k} has shape {tuple(state[k].shape)}, expected "
+                                        f"{tuple(own[k].shape)}"),
+                      (missing, lambda k: f"{prefix}.{k} is missing"),
+                      (extra, lambda k: f"unexpected {prefix}.{_name(k)}"),
+                      (dtype, lambda k: f"{prefix}.{k} has dtype {str(state[k].dtype).replace('torch.', '')}, "
+                                        "expected a floating-point type")):
+        if keys:
+            return say(keys[0]) + (f" (and {len(keys) - 1} more)" if len(keys) > 1 else "")
+    return None
+
+
+def nonfinite_tensor(tensors: dict[str, torch.Tensor]) -> str | None:
+    """The name of the first of ``tensors`` holding NaN or an infinity, or None. A finite sum proves a
+    tensor finite (NaN and Inf propagate through it) in one cheap pass; only a non-finite sum, which
+    finite values can also reach by overflow, is checked element by element."""
+    for k, t in tensors.items():
+        if t.is_floating_point() and not bool(torch.isfinite(t.sum())) and not bool(torch.isfinite(t).all()):
+            return k
+    return None
 
 
 def prefixed(state: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:

@@ -26,7 +26,14 @@ import torch.nn.functional as F
 from torch import nn
 
 from modi.errors import CheckpointError
-from modi.io.checkpoint import load_checkpoint, save_checkpoint, unprefixed
+from modi.io.checkpoint import (
+    load_checkpoint,
+    nonfinite_tensor,
+    save_checkpoint,
+    show_value,
+    unprefixed,
+    weights_problem,
+)
 from modi.motion.representation import rebase_window, representation_to_joints
 from modi.nn.discriminator import DiscriminatorBackbone
 from modi.nn.generator import ModelConfig
@@ -197,6 +204,11 @@ def encoder_meta(enc: Encoder, model) -> dict:
             "skeleton": model.skeleton.signature(), "n_latent": enc.n_latent}
 
 
+def _plain(v) -> str:
+    """A short printable string from a file as it is, anything else as a cut repr."""
+    return v if isinstance(v, str) and v.isprintable() and len(v) <= 200 else show_value(v)
+
+
 def check_generator(meta: dict, model, path) -> None:
     """Raise CheckpointError unless ``model`` is the generator the encoder at ``path`` was trained for."""
     if meta.get("generator_hash") == model.hash:
@@ -204,9 +216,9 @@ def check_generator(meta: dict, model, path) -> None:
     if meta.get("generator_fingerprint") == generator_fingerprint(model.G):
         return  # same weights in another file (e.g. the fp16 export of the training checkpoint)
     raise CheckpointError(
-        f"{path}: this encoder was trained against generator {meta.get('generator_path')} (hash "
-        f"{meta.get('generator_hash')}), not {model.path} (hash {model.hash}); pass the matching --gen, "
-        "or train an encoder for this generator with `modi train-encoder --gen ...`")
+        f"{path}: this encoder was trained against generator {_plain(meta.get('generator_path'))} (hash "
+        f"{_plain(meta.get('generator_hash'))}), not {model.path} (hash {model.hash}); pass the matching "
+        "--gen, or train an encoder for this generator with `modi train-encoder --gen ...`")
 
 
 def save_encoder(path, enc: Encoder, model, extra_tensors: dict | None = None, extra_meta: dict | None = None):
@@ -219,32 +231,89 @@ def save_encoder(path, enc: Encoder, model, extra_tensors: dict | None = None, e
 _REMOVED = {"slot_rank": (0, "per-slot heads"), "passes": (1, "feedback passes")}
 
 
+_SIZES = {"reduce": ("reduce.weight", 1), "hidden": ("head_weight", 2)}  # config size -> (weight, its axis)
+_MAX_LEVELS = 64
+
+
+def _config_problem(cfg: dict) -> str | None:
+    """What is wrong with an encoder config read from a file (types and ranges), or None."""
+    for name in ("level", "reduce", "hidden", "fine", "fine_reduce"):
+        v = cfg.get(name, getattr(EncoderConfig, name))
+        lo, hi = (0, _MAX_LEVELS) if name in ("level", "fine") else (1, None)
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+            bound = f"in {lo}..{hi}" if hi is not None else f">= {lo}"
+            return f"encoder config {name} must be an integer {bound}, got {show_value(v)}"
+    mask, unmasked = cfg.get("mask", EncoderConfig.mask), cfg.get("unmasked", EncoderConfig.unmasked)
+    if not isinstance(mask, str):
+        return f"encoder config mask must be a string, got {show_value(mask)}"
+    try:
+        parse_mask(mask)
+    except ValueError:
+        return f"encoder config mask must be none, prefix:N or inbetween:N, got {show_value(mask)}"
+    if isinstance(unmasked, bool) or not isinstance(unmasked, (int, float)) or not 0 <= unmasked < 1:
+        return f"encoder config unmasked must be a number in [0, 1), got {show_value(unmasked)}"
+    return None
+
+
+def _size_problem(cfg: dict, state: dict[str, torch.Tensor]) -> str | None:
+    """The config's sizes against the weights that carry them, or None: so that building the encoder
+    allocates no more than the file holds."""
+    sizes = dict(_SIZES, **({"fine_reduce": ("fine_reduce.0.weight", 1)} if cfg.get("fine", 0) else {}))
+    for name, (key, axis) in sizes.items():
+        t, want = state.get(key), cfg.get(name, getattr(EncoderConfig, name))
+        if t is None:
+            return f"enc.{key} is missing"
+        if t.dim() != 3 or t.shape[axis] != want:
+            return f"enc.{key} has shape {tuple(t.shape)}, which does not fit encoder config {name} {want}"
+    return None
+
+
 def read_encoder_file(path, device) -> tuple[dict, dict]:
-    """(tensors, meta) of an encoder checkpoint; CheckpointError for any other file, or one that uses a
-    removed feature (such keys at their off value are dropped from meta["encoder"])."""
+    """(tensors, meta) of an encoder checkpoint; CheckpointError for any other file, a malformed config,
+    one whose sizes its weights do not carry, or one that uses a removed feature (such keys at their off
+    value are dropped from meta["encoder"])."""
     tensors, meta = load_checkpoint(path, device)
     if meta.get("format") != ENCODER_FORMAT:
         raise CheckpointError(f"{path}: not an encoder checkpoint (a generator? use it as --gen)")
-    cfg = meta.get("encoder", {})
+    cfg = meta.get("encoder")
+    if not isinstance(cfg, dict):
+        raise CheckpointError(f"{path}: encoder metadata is malformed: 'encoder' must be a JSON object, "
+                              f"got {show_value(cfg)}")
     for key, (off, feature) in _REMOVED.items():
         value = cfg.pop(key, off)
         if value != off:
-            raise CheckpointError(f"{path}: encoders with {feature} ({key} {value}) are no longer supported "
-                                  "(see docs/experiments.md)")
+            raise CheckpointError(f"{path}: encoders with {feature} ({key} {show_value(value)}) are no longer "
+                                  "supported (see docs/experiments.md)")
+    problem = _config_problem(cfg)
+    if problem:
+        raise CheckpointError(f"{path}: encoder metadata is malformed: {problem}")
+    problem = _size_problem(cfg, unprefixed(tensors, "enc"))
+    if problem:
+        raise CheckpointError(f"{path}: encoder weights do not fit the stored config: {problem}")
     return tensors, meta
 
 
 def load_encoder(path, model, any_generator: bool = False) -> Encoder:
     """Load an encoder checkpoint for ``model`` (CheckpointError if it belongs to another generator,
-    unless ``any_generator``: starting weights for training against a generator of the same shape)."""
+    unless ``any_generator``: starting weights for training against a generator of the same shape;
+    and for a config, weights of the wrong shape or dtype, missing weights or NaN / Inf in them)."""
     tensors, meta = read_encoder_file(path, model.device)
     if not any_generator:
         check_generator(meta, model, path)
-    enc = build_encoder(model, EncoderConfig.from_dict(meta["encoder"]))
-    try:
-        enc.load_state_dict(unprefixed(tensors, "enc"))
-    except RuntimeError as exc:
-        raise CheckpointError(f"{path}: encoder weights do not fit: {exc}") from exc
+    cfg = EncoderConfig.from_dict(meta["encoder"])
+    n_levels = len(model.G.cfg.channels)
+    if cfg.level >= n_levels or cfg.fine >= n_levels - cfg.level:
+        raise CheckpointError(f"{path}: encoder level {cfg.level} with {cfg.fine} finer levels does not fit "
+                              f"generator {model.path} ({n_levels} levels)")
+    enc = build_encoder(model, cfg)
+    state = unprefixed(tensors, "enc")
+    problem = weights_problem(enc.state_dict(), state, "enc")
+    if problem:
+        raise CheckpointError(f"{path}: encoder weights do not fit generator {model.path}: {problem}")
+    enc.load_state_dict(state)
+    bad = nonfinite_tensor({f"enc.{k}": v for k, v in enc.state_dict().items()})
+    if bad:
+        raise CheckpointError(f"{path}: weight {bad} contains NaN or Inf (a damaged file or a diverged run)")
     enc.meta = meta
     return enc.eval().requires_grad_(False)
 

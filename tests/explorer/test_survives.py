@@ -215,7 +215,7 @@ def test_window_survives_bad_input(tiny_ckpt, tmp_path, xvfb_display):
     shown("folder: cannot read")
     shown("truncated.safetensors"), shown("flipped.safetensors")
     shown("walk.bvh", "no such file")
-    shown("cannot draw the motion of nan.safetensors", "NaN")
+    shown("nan.safetensors", "contains NaN or Inf")  # refused at load, before a NaN motion reaches the view
     for state_path, bvh_path, png_path in targets:
         shown("save the state", str(state_path)), shown(str(bvh_path)), shown("screenshot", str(png_path))
 
@@ -238,3 +238,55 @@ def test_window_survives_bad_input(tiny_ckpt, tmp_path, xvfb_display):
     assert all((bad / n).read_bytes() == (b if isinstance(b, bytes) else b.encode()) for n, b in files.items())
     assert not good.exists()
     print(f"test time {time.perf_counter() - t0:.0f} s")
+
+
+def _box_in(box, w: float, h: float) -> bool:
+    x0, y0, x1, y1 = box
+    return 0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h
+
+
+def test_error_popup_fits_a_small_window(tiny_ckpt, tmp_path, xvfb_display):
+    """Many long errors in a 640x480 window: the popup stays inside the window (its messages scroll),
+    its OK button is on screen and dismisses it, and the app goes on."""
+    from PIL import Image
+
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    names = [f"a_motion_capture_take_with_a_rather_long_descriptive_file_name_number_{i:02d}.bvh" for i in range(14)]
+    for i, name in enumerate(names):
+        (bad / name).write_text(["HIERARCHY\nROOT Hips\n{\n", "not a bvh at all\n", ""][i % 3])
+    trace = "Traceback (most recent call last):\n" + "".join(
+        f'  File "/usr/lib/python3/site-packages/some/deep/module_{i}.py", line {10 * i}, in step_{i}\n'
+        f"    result = call_something_long(argument_{i}, another_argument, yet_another_one)\n" for i in range(30))
+    st = ExplorerState()
+    st.map.n, st.map.method, st.map.k = 64, "pca", 4
+    save_state(st, tmp_path / "start.json")
+    wait_import = {"wait": "import", "timeout": 60}
+    batch = [step for name in names for step in ({"drop": [str(bad / name)]}, wait_import)]
+    script = [{"wait": "motion", "timeout": 60}, *batch, {"ctl": "error", "args": [trace + "RuntimeError: boom"]},
+              {"frames": 4}, {"screenshot": str(tmp_path / "popup1.png")},
+              {"click": "error_ok"}, {"frames": 3},
+              {"ctl": "set_psi", "args": [0.8]}, {"wait": "motion", "timeout": 60}, {"frames": 3},
+              {"screenshot": str(tmp_path / "after_ok.png")},
+              *batch[:8], {"ctl": "error", "args": [trace]}, {"frames": 4},
+              {"screenshot": str(tmp_path / "popup2.png")}]
+    _, rep = run_window(tiny_ckpt, tmp_path, xvfb_display, script, "640x480", timeout=240)
+    errors = rep["errors"]
+    assert not any(e.startswith(("TimeoutError", "KeyError")) for e in errors), errors  # the script ran on
+    for name in names:
+        assert any(name in e for e in errors), (name, errors)
+    w, h = rep["window_size"]
+    assert (w, h) == (640, 480), rep["window_size"]
+    rects = rep["rects"]
+    popup, text, ok = rects["error_popup"], rects["error_text"], rects["error_ok"]  # the popup open at the end
+    print(f"\npopup {popup}, text {text}, OK {ok} in a {w}x{h} window")
+    assert _box_in(popup, w, h) and _box_in(ok, w, h), rects
+    assert popup[1] <= text[1] < text[3] <= ok[1] < ok[3] <= popup[3], rects  # messages above OK, both inside
+    assert popup[3] - popup[1] > h / 2  # bounded by the window, not by the (much taller) text
+    assert rep["psi"] == pytest.approx(0.8)  # after OK the app went on
+    shots = {n: np.asarray(Image.open(tmp_path / f"{n}.png").convert("RGB")).astype(int)
+             for n in ("popup1", "after_ok", "popup2")}
+    assert all(img.shape == (480, 640, 3) for img in shots.values())
+    x0, y0, x1, y1 = (int(v) for v in popup)
+    region = (slice(y0, y1), slice(x0, x1))
+    assert np.abs(shots["popup1"][region] - shots["after_ok"][region]).mean() > 12  # ... and gone after OK

@@ -243,6 +243,62 @@ def test_removed_config_keys_load_at_their_old_defaults_and_refuse_otherwise(set
         assert "\n" not in str(err.value)
 
 
+def _rewrite(src, dst, change_tensors=None, change_meta=None):
+    """A copy of the encoder file ``src`` at ``dst``, its tensors and / or its metadata changed."""
+    from safetensors import safe_open
+    from safetensors.torch import load_file, save_file
+
+    tensors = load_file(str(src))
+    with safe_open(str(src), "pt") as fh:
+        header = fh.metadata()
+    meta = json.loads(header["meta"])
+    if change_tensors:
+        change_tensors(tensors)
+    if change_meta:
+        change_meta(meta)
+    save_file(tensors, str(dst), metadata={**header, "meta": json.dumps(meta)})
+    return dst
+
+
+def test_bad_encoder_files_give_one_clear_line(setup, tmp_path):
+    model, src = setup["model"], setup["enc"]
+    key = "enc.head_weight"
+
+    def nan(t):
+        t[key] = t[key].clone()
+        t[key].view(-1)[0] = float("nan")
+
+    def put(k, v):
+        return lambda meta: meta["encoder"].__setitem__(k, v)
+
+    cases = {
+        "nan": ({"change_tensors": nan}, f"weight {key} contains NaN or Inf"),
+        "inf_w_avg": ({"change_tensors": lambda t: t["enc.w_avg"].fill_(float("inf"))},
+                      "weight enc.w_avg contains NaN or Inf"),
+        "int_weight": ({"change_tensors": lambda t: t.__setitem__(key, t[key].to(torch.int32))},
+                       f"{key} has dtype int32, expected a floating-point type"),
+        "shape": ({"change_tensors": lambda t: t.__setitem__("enc.trunk.bias", t["enc.trunk.bias"][:-1])},
+                  "enc.trunk.bias has shape"),
+        "missing": ({"change_tensors": lambda t: t.pop("enc.trunk.weight")}, "enc.trunk.weight is missing"),
+        "missing_head": ({"change_tensors": lambda t: t.pop(key)}, f"{key} is missing"),
+        "huge_hidden": ({"change_meta": put("hidden", 10 ** 12)},
+                        "does not fit encoder config hidden 1000000000000"),
+        "text_reduce": ({"change_meta": put("reduce", "48")}, "config reduce must be an integer >= 1, got '48'"),
+        "level": ({"change_meta": put("level", 9)}, "encoder level 9 with 0 finer levels does not fit"),
+        "mask": ({"change_meta": put("mask", "sideways:3")}, "config mask must be none, prefix:N"),
+        "unmasked": ({"change_meta": put("unmasked", 1.5)}, "config unmasked must be a number in [0, 1)"),
+    }
+    for name, (change, words) in cases.items():
+        path = _rewrite(src, tmp_path / f"{name}.safetensors", **change)
+        with pytest.raises(CheckpointError) as err:
+            load_encoder(path, model)
+        msg = str(err.value)
+        assert msg.startswith(f"{path}: ") and words in msg and "\n" not in msg, (name, msg)
+    path = _rewrite(src, tmp_path / "not_a_dict.safetensors", change_meta=lambda meta: meta.update(encoder=7))
+    with pytest.raises(CheckpointError, match="'encoder' must be a JSON object, got 7$"):
+        load_encoder(path, model)
+
+
 def _cli(setup, *argv):
     return main([*map(str, argv), "--ckpt", str(setup["gen"]), "--encoder", str(setup["enc"])])
 

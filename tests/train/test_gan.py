@@ -135,6 +135,38 @@ def test_bad_checkpoints_give_clear_errors(tiny_dataset, tmp_path):
         small_trainer(tmp_path / "other.npz", tmp_path / "run", resume=True)
 
 
+def _with_tensor(src, dst, name, change):
+    """A copy of the safetensors file ``src`` at ``dst`` with tensor ``name`` passed through ``change``."""
+    from safetensors import safe_open
+    from safetensors.torch import load_file, save_file
+
+    tensors = load_file(str(src))
+    with safe_open(str(src), "pt") as fh:
+        header = fh.metadata()
+    tensors[name] = change(tensors[name].clone())
+    save_file(tensors, str(dst), metadata=header)
+    return dst
+
+
+def test_checkpoints_with_nan_or_inf_weights_are_refused_at_load(tiny_dataset, tmp_path):
+    path = small_trainer(tiny_dataset, tmp_path / "run", iters=1).save()
+    model = Model.load(path)  # the file itself loads and makes finite motion
+    assert np.isfinite(model.synthesize(model.sample_w([0])).joints).all()
+    weight = next(k for k in model.G.state_dict() if k.endswith("weight"))
+
+    def one_nan(t):
+        t.view(-1)[t.numel() // 2] = float("nan")
+        return t
+
+    for name, change in ((f"g_ema.{weight}", one_nan), ("g_ema.const", lambda t: t.fill_(float("-inf"))),
+                         ("w_avg", lambda t: t.fill_(float("inf")))):
+        bad = _with_tensor(path, tmp_path / f"bad-{name}.safetensors", name, change)
+        with pytest.raises(CheckpointError) as err:
+            Model.load(bad)
+        msg = str(err.value)
+        assert msg == f"{bad}: weight {name} contains NaN or Inf (a damaged file or a diverged run)", msg
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
