@@ -58,6 +58,9 @@ class App:
         glfw.swap_interval(0)
         self.ctx = moderngl.create_context()
         imgui.create_context()
+        from imgui_bundle import implot
+
+        implot.create_context()  # the plot over time (widgets/compare.py)
         io = imgui.get_io()
         io.set_ini_filename("")  # a fixed layout; nothing written next to the user's files
         self.impl = GlfwRenderer(self.window)
@@ -119,16 +122,19 @@ class App:
     def _layout(self, font_px: float) -> dict:
         """The 3D view fills the left of the window from its bottom-left corner (the GL origin, so
         the scene's copy needs no offset); the map and the controls are columns on the right; the
-        timeline floats over the bottom of the view."""
+        timeline floats over the bottom of the view; the open plot over time sits above the view."""
+        from .widgets.compare import plot_height
+
         w, h = self.glfw.get_window_size(self.window)
         map_w = min(max(font_px * 21, 260), w * 0.3)
         ctl_w = min(max(font_px * 22, 270), w * 0.3)
         view_w = max(w - map_w - ctl_w, 16)
         self.ui.wide_timeline = view_w > font_px * 36
         timeline_h = font_px * (4.4 if self.ui.wide_timeline else 6.0)
+        plot_h = plot_height(self.ctl.state.plot, font_px, h)
         return {"w": w, "h": h, "map_x": view_w, "map_w": map_w, "ctl_x": view_w + map_w, "ctl_w": ctl_w,
-                "timeline_h": timeline_h, "map": int(max(64, map_w - font_px * 1.4)),
-                "view": (0.0, 0.0, float(view_w), float(h))}
+                "timeline_h": timeline_h, "map": int(max(64, map_w - font_px * 1.4)), "plot_h": plot_h,
+                "view": (0.0, plot_h, float(view_w), float(h))}
 
     # ------------------------------------------------------------------ one frame
     def frame(self) -> float:
@@ -154,6 +160,11 @@ class App:
         self._panels(lay)
         self._input(lay)
         self.ctl.request_motion()  # submit what this frame's clicks changed right away
+        self._wait_for_preview()
+        from .widgets.figure import draw_late
+
+        if self.ctl.state.map.hovered in draw_late(self.ui):
+            self.ui.preview_drawn = self.ctl.state.map.hovered  # in the tooltip, this frame
         click = self.ctl.click_time
         if click is not None and self.ctl.motion_pending:
             # a map click / new seed: this frame is only worth drawing with the new motion, so
@@ -176,14 +187,15 @@ class App:
             except (ModiError, OSError) as exc:  # an unwritable path: the window keeps running
                 self.ctl.error(f"could not save the screenshot: {exc}")
         glfw.swap_buffers(self.window)
-        if self.pace and self.worker.busy("motion"):
+        if self.pace and (self.worker.busy("motion") or self.worker.busy("pin")):
             # leave the CPU (and the GIL) to the generator while a motion is being made, down
             # to pace_fps; on a loaded 2-core machine this halves the click-to-motion time
             time.sleep(max(0.0, 1.0 / self.pace - (time.perf_counter() - now)))
         io = imgui.get_io()
         moving = (self.ctl.state.playback.playing or self.ctl.state.interp.pingpong or self.ctl.busy
                   or io.mouse_delta.x or io.mouse_delta.y or io.mouse_wheel or imgui.is_any_mouse_down()
-                  or imgui.is_any_item_active() or self.ctl.errors)
+                  or imgui.is_any_item_active() or self.ctl.errors
+                  or self.ctl.state.map.hovered is not None or self.ctl.state.map.gallery)  # previews play
         self._quiet = 0 if moving else self._quiet + 1
         ft = time.perf_counter() - now
         self.frame_times.append(ft)
@@ -208,13 +220,16 @@ class App:
         imgui = self.imgui
         from .widgets import (
             browser,
+            compare,
             crowd,
             edit,
             files,
+            gallery,
             help,
             imported,
             interpolation,
             map_panel,
+            pins,
             playback,
             status,
             style,
@@ -228,7 +243,9 @@ class App:
         imgui.begin("Controls", None, fixed)
         for title, widget, open_ in (("Truncation", truncation, True), ("Interpolation & mixing", interpolation, True),
                                      ("Imported BVH", imported, False), ("Edit (directions)", edit, False),
-                                     ("Crowd", crowd, False), ("Look & camera", style, False),
+                                     ("Crowd", crowd, False), ("Pins (drag a joint)", pins, False),
+                                     ("Compare & plot", compare, False),
+                                     ("Look & camera", style, False),
                                      ("Files & export", files, False)):
             flags = imgui.TreeNodeFlags_.default_open if open_ else 0
             want = self.ui.header_open.pop(title, None)
@@ -252,8 +269,23 @@ class App:
         playback.draw(self.ui)
         status.draw(self.ui)
         imgui.end()
+        compare.draw_plot(self.ui, 0.0, 0.0, vw, lay["plot_h"])
+        gallery.draw(self.ui)
         help.draw(self.ui)
         browser.draw(self.ui)
+
+    def _wait_for_preview(self, budget: float = 0.15) -> None:
+        """A newly hovered map point: ask for its preview now and give the worker up to ``budget`` s
+        (from the request) for it, so that the next frame plays it in the tooltip."""
+        ctl = self.ctl
+        ctl.previews.request()
+        i = ctl.state.map.hovered
+        t0 = ctl.previews.requested_at.get(i)
+        if i is None or i in ctl.previews or t0 is None:
+            return
+        while ctl.previews.pending and i not in ctl.previews and time.perf_counter() < t0 + budget:
+            self.worker.results_ready.wait(max(0.0, t0 + budget - time.perf_counter()))
+            self.ctl.update(0.0)
 
     def _draw_map_texture(self, side: int):
         import numpy as np
@@ -269,23 +301,32 @@ class App:
         if ms.cluster is not None and colors is not None:  # playing a cluster: dim the others
             colors = colors.copy()
             colors[m.labels != ms.cluster] *= 0.3
+        keep = ctl.selection.mask()  # filtered-out points are dimmed
+        if keep is not None:
+            from .map_select import dimmed
+
+            colors = dimmed(colors, keep)
+        sel = ctl.selection.indices()
         hl = [ms.hovered] if ms.hovered is not None else None
         size_px = float(max(2.0, min(6.0, 2.4 * side / max(len(m.w), 1) ** 0.5)))
         path = None if mk["path"] is None else np.asarray(mk["path"]).tobytes()
-        key = (id(m), ctl.map_stage, colour_key, mk["current"], mk["a"], mk["b"], path, ms.cluster, ms.hovered, side)
+        key = (id(m), ctl.map_stage, colour_key, mk["current"], mk["a"], mk["b"], path, ms.cluster, ms.hovered, side,
+               ctl.selection.version, id(keep))
         if key == self._map_key:
             return self.map_renderer.texture.glo  # unchanged: keep last frame's picture
         self._map_key = key
         tex = self.map_renderer.draw(m.coords, colors, size_px=size_px, current=mk["current"], a=mk["a"],
-                                     b=mk["b"], path=mk["path"], highlight=hl, size=(side, side))
+                                     b=mk["b"], path=mk["path"], highlight=hl, selected=sel, size=(side, side))
         return tex.glo
 
     # ------------------------------------------------------------------ input
     def _input(self, lay: dict) -> None:
         from .input import handle_camera, handle_keys
+        from .widgets.pins import handle_mouse
 
         handle_keys(self)
-        handle_camera(self, lay["view"])
+        if not handle_mouse(self, lay["view"]):  # a joint under the mouse is dragged, not the camera
+            handle_camera(self, lay["view"])
 
     # ------------------------------------------------------------------ 3D view
     def _viewport(self, lay: dict) -> None:
@@ -293,6 +334,7 @@ class App:
         queue the text overlays on imgui's background list (over the scene, under the panels)."""
         from .overlay import draw_labels, draw_view_text
         from .scene_build import build_scene
+        from .widgets.pins import draw_overlay, with_rough_ghost
 
         imgui, ctl = self.imgui, self.ctl
         x0, y0, x1, y1 = lay["view"]
@@ -306,7 +348,7 @@ class App:
         if ctl.motion is not None and ctl.skeleton is not None:
             try:
                 frame, cam, labels = build_scene(ctl.state, ctl.motion, ctl.skeleton, aspect=w / h)
-                self.scene.draw(frame, cam, w, h)
+                self.scene.draw(with_rough_ghost(frame, ctl), cam, w, h)
                 self.last_camera, self.last_labels, drawn = cam, labels, True
             except ModiError as exc:  # e.g. NaN joints from a damaged checkpoint: say so once, keep running
                 labels = []
@@ -324,6 +366,8 @@ class App:
         dl = imgui.get_background_draw_list()
         if labels:
             draw_labels(dl, labels, self.last_camera, (x0, y0, x1, y1))
+        if drawn:
+            draw_overlay(self, dl, (x0, y0, x1, y1))
         draw_view_text(self, dl, (x0, y0, x1, y1))
 
     # ------------------------------------------------------------------ misc

@@ -6,7 +6,7 @@ playhead gets within ``LOOKAHEAD`` frames of the end, and appends what comes bac
 starts at frame ``MotionStream.KEPT`` of the generated window (its last frames drift to a
 shared pose), so the first extension replaces them. A motion showing an imported original is not
 continued (its frames are data, not the model's) and loops instead; so does a cluster being played
-(one member per loop).
+(one member per loop) and a motion with joint pins (they are frames of its 64-frame window).
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ MAX_FRAMES = 30 * 60 * 10  # ten minutes; older frames are not dropped, the stre
 
 def continuable(motion: MotionResult | None) -> bool:
     return (motion is not None and motion.batch is not None and motion.n_frames >= MotionStream.KEPT
-            and not any(r in ORIGINAL_ROLES for r in motion.roles))
+            and not any(r in ORIGINAL_ROLES for r in motion.roles)
+            and not (motion.spec.get("latent") or {}).get("pins"))  # pins belong to the 64-frame window
 
 
 class ContinuousPlayback:

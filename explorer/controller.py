@@ -4,7 +4,8 @@ Widgets, keyboard shortcuts, test scripts and the headless CLI all call these me
 (once per UI frame) collects worker results, advances playback and submits a new motion request
 whenever the motion-relevant part of the state changed.  Pure logic: no GL, no window.
 Camera, file, BVH-import and edit intents are objects of their own: ``ctl.camera``, ``ctl.files``,
-``ctl.imports``, ``ctl.edits`` (see ``intents.py``).
+``ctl.imports``, ``ctl.edits`` (see ``intents.py``); pinning for the compare view and the plot over
+time are ``ctl.compare``.
 """
 
 from __future__ import annotations
@@ -20,13 +21,17 @@ from modi import ModiError
 from . import mapgeo
 from . import params as P
 from .camera_intents import CameraIntents
+from .compare_intents import CompareIntents
 from .continuous import ContinuousPlayback
 from .edit_intents import EditIntents
 from .file_intents import FileIntents
 from .import_intents import ImportIntents
 from .latents import motion_spec
+from .manipulation import PinIntents
+from .previews import Previews
 from .requests import LoadRequest, MapRequest, ModelInfo, MotionRequest, MotionResult
 from .scene_build import FPS, Skeleton
+from .selection_intents import SelectionIntents
 from .state import ExplorerState, Latent, StateError, encode_w, validate
 from .worker import Worker
 
@@ -54,9 +59,13 @@ def describe_shown(state: ExplorerState) -> str:
     a, b = describe_latent(it.a, im), describe_latent(it.b, im)
     what = {"interp": f"the {it.method} interpolation from A ({a}) to B ({b})",
             "mix": f"a style mix: slots 0..{it.crossover - 1} from A ({a}), the rest from B ({b})",
-            "psi_strip": f"a ψ strip of {describe_latent(state.latent, im)}"}.get(state.view)
+            "psi_strip": f"a ψ strip of {describe_latent(state.latent, im)}",
+            "compare": f"{describe_latent(state.latent, im)} beside {len(state.compare.pinned)} pinned"
+            }.get(state.view)
     what = what or describe_latent(state.latent, im)
-    if state.crowd.n > 1 and state.view != "psi_strip":
+    if state.crowd.members and state.view == "single":
+        what = f"a crowd of {len(state.crowd.members)} selected map samples"
+    elif state.crowd.n > 1 and state.view not in ("psi_strip", "compare"):
         what += f" in a crowd of {state.crowd.n}"
     if any(state.edit.steps.values()):
         what += ", edited"
@@ -95,6 +104,10 @@ class Controller:
         self.imports = ImportIntents(self)
         self.edits = EditIntents(self)
         self.files = FileIntents(self, self.imports, self.edits)
+        self.compare = CompareIntents(self)
+        self.selection = SelectionIntents(self)  # box / lasso selection, filters, crowd from selection
+        self.previews = Previews(self)  # small looping motions of map samples (tooltip, gallery)
+        self.pins = PinIntents(self)  # direct manipulation: joint pins, undo / redo (explorer.manipulation)
 
     # ------------------------------------------------------------------ messages
     def error(self, msg: str) -> None:
@@ -135,6 +148,7 @@ class Controller:
         self.imports.request_clip_info()
         self.request_motion()
         self.edits.request_curve()
+        self.previews.request()
 
     def _on_result(self, r) -> None:
         if r.kind == "worker":  # the model process died and was started again (explorer.process_worker)
@@ -156,10 +170,13 @@ class Controller:
             self.motion, self.map, self.map_stage, self._spec = None, None, "", None
             self.shown_what = ""  # the new checkpoint's first motion says what it shows
             self._geo.clear()
+            self.previews.clear()
             self.note(f"loaded {Path(info.path).name} ({info.hash}, iteration {info.iteration})")
             self.edits.set_directions(info.directions, info.directions_note)
             self.imports.checkpoint_loaded(changed=bool(old and old != info.hash))
             self.request_map(force=True)
+            if self.want_map:  # the window: the first pin should not pay for torch's optimiser imports
+                self.pins.warm()
             return
         if self.model_info is not None and r.tag and r.tag != self.model_info.hash:
             return  # belongs to a previous checkpoint
@@ -183,6 +200,7 @@ class Controller:
                 return
             self.map, self.map_stage, self.map_from_cache = r.value.data, r.value.stage, r.value.from_cache
             self._geo.set_map(self.map)
+            self.previews.set_map(self.map)
             self._on_map_motion(r.value)
             if r.stage == "final":
                 src = "from cache" if r.value.from_cache else "computed"
@@ -197,6 +215,10 @@ class Controller:
             self.edits.on_curve(r)
         elif r.kind == "directions":
             self.edits.on_directions(r)
+        elif r.kind == "preview":
+            self.previews.on_result(r)
+        elif r.kind == "pin":
+            self.pins.on_result(r)
 
     def request_motion(self, force: bool = False) -> None:
         if self.worker is None or self.model_info is None:
@@ -206,6 +228,14 @@ class Controller:
             self._spec = spec
             self._motion_version = self.worker.submit_request(MotionRequest(spec))
             self._requested_what[self._motion_version] = describe_shown(self.state)
+
+    def show_interim(self, motion: MotionResult) -> None:
+        """Show ``motion`` now (made by another job: a pin's refit) and ask for the state's motion,
+        which replaces it; motions requested before are dropped when they come."""
+        self.motion = motion
+        self.stream.reset(motion)
+        self.request_motion(force=True)
+        self._shown_version = max(self._shown_version, self._motion_version - 1)
 
     def _note_shown(self, version: int) -> None:
         """Say what the motion that just arrived shows, when that differs from what was shown."""
@@ -325,7 +355,8 @@ class Controller:
             self.set_endpoint(action, lat)
         else:
             self.state.latent = lat
-            if self.state.view not in ("single", "psi_strip"):
+            self.selection.clear_crowd()  # one sample again, not the selection's crowd
+            if self.state.view not in ("single", "psi_strip", "compare"):
                 self.state.view = "single"
         self.mark_click()
 
@@ -344,9 +375,9 @@ class Controller:
         if self.map is None:
             return
         xy = np.asarray(xy, np.float64).reshape(2)
-        i, d = self.map.nearest(xy, 1)
-        if d[0] <= pick_radius:
-            self.select_map_point(int(i[0]))
+        i = self.selection.pick(xy, pick_radius)  # filtered-out points are not pickable
+        if i is not None:
+            self.select_map_point(i)
             return
         w = self.map.blend_at(xy, k=8)
         self.state.map.selected, self.state.map.cluster = None, None
@@ -426,6 +457,8 @@ class Controller:
         self.state.interp.crossover = P.CROSSOVER.clamp(k, hi=self.n_latent)
 
     def set_crowd(self, **kw) -> None:
+        if "n" in kw:
+            self.selection.clear_crowd()  # a jittered crowd of that size instead of the selection's
         c = self.state.crowd
         for key, value in kw.items():
             if not hasattr(c, key):

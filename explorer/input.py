@@ -19,6 +19,10 @@ def handle_keys(app) -> None:
     if io.key_ctrl:
         if pressed(K.s, False):
             ctl.files.save_state(ui.paths["state"])
+        if pressed(K.z, False):
+            ctl.pins.undo()
+        if pressed(K.y, False):
+            ctl.pins.redo()
         if pressed(K.o, False) and ui.browser is None and ui.native_dialog is None:
             from .widgets.browser import open_chooser
 
@@ -50,6 +54,7 @@ def handle_keys(app) -> None:
         K._2: lambda: ctl.set_view("interp"),
         K._3: lambda: ctl.set_view("mix"),
         K._4: lambda: ctl.set_view("psi_strip"),
+        K._5: lambda: ctl.set_view("compare"),
         K.a: lambda: ctl.set_endpoint("A"),
         K.b: lambda: ctl.set_endpoint("B"),
         K.g: lambda: ctl.set_seed(random.randrange(1 << 31)),

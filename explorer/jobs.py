@@ -49,6 +49,10 @@ from .requests import (
     ModelInfo,
     MotionRequest,
     MotionResult,
+    PinJobResult,
+    PinRequest,
+    PreviewRequest,
+    PreviewResult,
     expect,
 )
 from .worker import Worker, cancelled_marker
@@ -339,6 +343,7 @@ class Session:
         self.directions: DirectionSet | None = None  # of the loaded model
         self.clips = ClipCache()
         self.encoders = EncoderCache()
+        self.pin_pace = None  # explorer.pin_jobs.RefitPace, made by the first pin job
 
     def require_model(self):
         if self.model is None:
@@ -360,7 +365,7 @@ class Session:
         sk = model.skeleton
         return ModelInfo(str(path), model.hash, list(sk.names), np.asarray(sk.parents), tuple(sk.feet),
                          model.n_latent, model.latent_dim, model.meta.get("iteration"), rest_pose(model),
-                         dset, why)
+                         dset, why, np.asarray(sk.offsets, np.float64), float(sk.unit_to_metre))
 
     def _score_attrs(self) -> list:
         d = self.directions
@@ -396,6 +401,34 @@ class Session:
         joints[..., 2] += np.asarray(req.root_xz, np.float32)[:, None, None, 1] * model.skeleton.unit_to_metre
         return ExtendResult(req.spec, int(req.start), new.astype(np.float32), joints,
                             np.asarray(batch.contacts, np.float32), stream.target_speed, time.perf_counter() - t0)
+
+    def pin(self, req: PinRequest, ctx) -> PinJobResult:
+        """Direct manipulation: refit the shown W+ to the joint pins (explorer.pin_jobs.run_pin); a
+        request without pins warms the refit up and times it (``RefitPace``)."""
+        from .pin_jobs import RefitPace, run_pin, warm_up
+
+        model = self.require_model()
+        ctx.tag = model.hash
+        self.pin_pace = self.pin_pace or RefitPace()
+        if not req.pins:  # the controller's warm-up after a load: no result
+            warm_up(model, self.pin_pace)
+            return cancelled_marker()
+        return run_pin(model, req, self.directions, self.pin_pace)
+
+    def preview(self, req: PreviewRequest, ctx) -> PreviewResult:
+        """Synthesise the requested W / W+ as they are (no truncation, no foot clean-up): joints only."""
+        import torch
+
+        model = self.require_model()
+        ctx.tag = model.hash
+        t0 = time.perf_counter()
+        ws = np.asarray(req.ws, np.float32)
+        if ws.ndim not in (2, 3) or ws.shape[-1] != model.latent_dim or len(ws) != len(req.keys):
+            raise ModiError(f"preview: expected (N, {model.latent_dim}) or (N, L, {model.latent_dim}) W for "
+                            f"{len(req.keys)} keys, got {ws.shape}")
+        joints = np.asarray(model.synthesize(torch.as_tensor(ws), fast=True).joints, np.float32)
+        return PreviewResult(tuple(req.keys), joints[:, :int(req.n_frames)].copy(),
+                             np.asarray(model.skeleton.parents), time.perf_counter() - t0)
 
     def import_clip(self, req: ImportRequest, ctx) -> ImportResult:
         """Read a BVH, cut the window, encode it (or with ``encode=False`` only read the clip's length)."""
@@ -555,7 +588,8 @@ class Session:
 # kind -> (lane, the Session method that runs it)
 JOBS = {"load": ("fast", "load"), "motion": ("fast", "motion"), "export": ("fast", "export_bvh"),
         "map": ("slow", "build_map"), "import": ("import", "import_clip"), "curve": ("edit", "curve"),
-        "directions": ("directions", "fit_directions"), "extend": ("stream", "extend")}
+        "directions": ("directions", "fit_directions"), "extend": ("stream", "extend"),
+        "preview": ("preview", "preview"), "pin": ("pin", "pin")}
 
 
 def session_jobs(session: Session) -> dict:

@@ -10,10 +10,16 @@ Conventions (all float32 numpy):
 - style mixing: W+ slots ``[0, crossover)`` from A (coarse), the rest from B (fine);
 - crowd (paper §4.1, "latents near w"): agent i gets ``w + σ (map(z_i) − w̄)`` with z_i drawn from
   the crowd seed; agent 0 is the shown W itself.  ψ is applied after the jitter, so ψ = 0 collapses
-  the whole crowd onto w̄.  Agents stand on a grid / circle / Poisson-disc layout (metres, XZ) and
-  may start at random frame offsets;
+  the whole crowd onto w̄.  A crowd from a map selection (``crowd.members``) shows exactly the
+  members' W instead (ψ applied), one character each (single view).  Agents stand on a grid /
+  circle / Poisson-disc layout (metres, XZ) and may start at random frame offsets;
 - edits (``explorer.edits``): after truncation, W+ slots [lo, hi] of every shown character (not
   the A/B ghosts) move by Σ step · n̂ (steps of 0 leave W+ bit-identical);
+- compare view: the current latent (role ``main``) beside the pinned ones (``pin k``, k the 1-based
+  place in ``compare.pinned``; one equal to the current latent is not shown twice) in a row along X,
+  ``crowd.spacing`` apart, all truncated by ψ and sharing one timeline (no crowd, no offsets);
+- joint pins (``Latent.pins``, single view): the main character's motion is touched up by IK so each
+  pinned joint meets its target (``explorer.pin_jobs``; the latent's W+ is already refitted to them);
 - an imported BVH's original window is appended as one more character (role ``original``: beside
   the others; ``ghost original``: overlaid on the main character as a ghost).
 """
@@ -47,6 +53,7 @@ def motion_spec(state: ExplorerState) -> dict:
             lat.pop("label", None)
             lat.pop("map_xy", None)
             lat.pop("cluster", None)
+    spec["compare"] = [bare_latent(vars(lat)) for lat in state.compare.pinned] if state.view == "compare" else None
     spec["clean_feet"] = state.style.clean_feet
     spec["ghosts"] = state.style.show_ghosts
     steps = {k: float(v) for k, v in sorted(state.edit.steps.items()) if float(v) != 0.0}
@@ -56,6 +63,11 @@ def motion_spec(state: ExplorerState) -> dict:
     spec["original"] = None if im is None or im.view_mode == "hidden" else {
         "path": im.path, "start": int(im.window_start), "mode": im.view_mode}
     return spec
+
+
+def bare_latent(lat: dict) -> dict:
+    """A latent's dict without what does not change its motion (label, map position, cluster)."""
+    return {k: v for k, v in lat.items() if k not in ("label", "map_xy", "cluster")}
 
 
 # ------------------------------------------------------------------------------- latent maths
@@ -139,6 +151,18 @@ def jitter_directions(model, n: int, seed: int) -> np.ndarray:
         seeds = [int(seed) * 100003 + 7919 * (i + 1) for i in range(n - 1)]
         out[1:] = model.map(model.z(seeds)).cpu().numpy() - w_avg(model)
     return out
+
+
+def crowd_members_w(model, crowd: dict) -> np.ndarray | None:
+    """(M, D) float32 W of a crowd's members (``Crowd.members_w``), or None for a jittered crowd."""
+    if not crowd.get("members_w"):
+        return None
+    w = decode_w(crowd["members_w"], "crowd.members_w")
+    m = len(crowd.get("members") or [])
+    if m == 0 or len(w) != m * model.latent_dim:
+        from .state import StateError
+        raise StateError(f"crowd.members_w has {len(w)} values: not {m} W of this checkpoint's {model.latent_dim}")
+    return w.reshape(m, model.latent_dim)
 
 
 # ------------------------------------------------------------------------------- layouts
@@ -230,6 +254,8 @@ def _plan(model, spec: dict, notes: list):
     else:
         main = broadcast(model, latent_w(model, spec["latent"]))
 
+    if view == "compare":
+        return _compare_plan(model, spec, main, avg, psi, notes)
     if view == "psi_strip":
         psis = [float(p) for p in spec["psi_strip"]]
         w_plus = np.stack([truncate(main, avg, p) for p in psis])
@@ -238,9 +264,14 @@ def _plan(model, spec: dict, notes: list):
         positions = np.stack([x, np.zeros(k)], 1).astype(np.float32)
         return w_plus, main, positions, np.zeros(k, np.int64), [f"psi={p:.2f}" for p in psis], notes
 
-    n = int(cr["n"])
-    dirs = jitter_directions(model, n, int(cr["seed"]))
-    w_plus = truncate(main[None] + float(cr["jitter"]) * dirs[:, None, :], avg, psi)
+    members = crowd_members_w(model, cr) if view == "single" else None
+    if members is not None:  # crowd from a map selection: exactly those W, one character each
+        main, n = broadcast(model, members[0]), len(members)
+        w_plus = truncate(np.repeat(members[:, None, :], model.n_latent, 1), avg, psi)
+    else:
+        n = int(cr["n"])
+        dirs = jitter_directions(model, n, int(cr["seed"]))
+        w_plus = truncate(main[None] + float(cr["jitter"]) * dirs[:, None, :], avg, psi)
     positions = crowd_layout(n, cr["layout"], float(cr["spacing"]), int(cr["seed"]))
     offsets = frame_offsets(n, int(cr["seed"]), bool(cr["time_offsets"]))
     roles = ["main"] + ["agent"] * (n - 1)
@@ -252,6 +283,19 @@ def _plan(model, spec: dict, notes: list):
         offsets = np.zeros(3, np.int64)
         roles += ["ghost A", "ghost B"]
     return w_plus.astype(np.float32), main, positions, offsets, roles, notes
+
+
+def _compare_plan(model, spec: dict, main: np.ndarray, avg: np.ndarray, psi: float, notes: list):
+    """The compare view's characters (see the module docstring): the current W+ ``main`` (L, D) first."""
+    pins = [(k, lat) for k, lat in enumerate(spec.get("compare") or [], 1) if lat != spec["latent"]]
+    if not pins:
+        notes.append("nothing pinned to compare with: showing the current latent alone")
+    w_plus = truncate(np.stack([main] + [broadcast(model, latent_w(model, lat)) for _, lat in pins]), avg, psi)
+    n = len(w_plus)
+    x = (np.arange(n) - (n - 1) / 2) * float(spec["crowd"]["spacing"])
+    positions = np.stack([x, np.zeros(n)], 1).astype(np.float32)
+    roles = ["main"] + [f"pin {k}" for k, _ in pins]
+    return w_plus.astype(np.float32), main, positions, np.zeros(n, np.int64), roles, notes
 
 
 def compute_motion(model, spec: dict, batch_size: int = 32, progress=None, directions=None,
@@ -278,6 +322,7 @@ def compute_motion(model, spec: dict, batch_size: int = 32, progress=None, direc
         from modi import clean_batch
 
         batch = clean_batch(model, batch)
+    batch = _pinned(model, spec, batch)
     joints = np.asarray(batch.joints, np.float32)
     contacts = np.asarray(batch.contacts, np.float32)
     scores = {}
@@ -300,6 +345,16 @@ def compute_motion(model, spec: dict, batch_size: int = 32, progress=None, direc
             add_original(res, oj, oc, orig["mode"])
     res.seconds = time.perf_counter() - t0
     return res
+
+
+def _pinned(model, spec: dict, batch):
+    """The batch with the main character touched up to meet the latent's joint pins (explorer.pin_jobs)."""
+    from .pin_jobs import joint_pins, pin_batch, spec_pins
+
+    pins = spec_pins(spec)
+    if not pins:
+        return batch
+    return pin_batch(model, batch, joint_pins(pins, model.skeleton, batch.quats.shape[1]))
 
 
 def add_original(res: MotionResult, joints: np.ndarray, contacts: np.ndarray, mode: str) -> None:

@@ -94,3 +94,41 @@ class Projector:
                 self._cache[key] = pts
             out["path"] = self._cache[key]
         return out
+
+
+# ----------------------------------------------------------------------------------- selection shapes
+def in_box(coords, a, b) -> np.ndarray:
+    """(N,) bool: which points (N, 2) lie in the axis-aligned box with corners a and b (2,), edges included."""
+    p = np.asarray(coords, np.float64).reshape(-1, 2)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    return np.all((p >= lo) & (p <= hi), axis=1)
+
+
+def in_polygon(coords, poly) -> np.ndarray:
+    """(N,) bool: which points (N, 2) lie inside the closed polygon (M, 2) (even-odd rule, so a
+    self-crossing lasso keeps what it encloses an odd number of times); fewer than 3 vertices: none."""
+    p = np.asarray(coords, np.float64).reshape(-1, 2)
+    v = np.asarray(poly, np.float64).reshape(-1, 2)
+    inside = np.zeros(len(p), bool)
+    if len(v) < 3:
+        return inside
+    x, y = p[:, 0], p[:, 1]
+    for (x0, y0), (x1, y1) in zip(v, np.roll(v, -1, axis=0)):
+        crosses = (y0 > y) != (y1 > y)  # the edge spans the point's height (half-open: vertices count once)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+        inside ^= crosses & (x < xc)
+    return inside
+
+
+def nearest_allowed(coords, xy, allowed=None) -> tuple[int | None, float]:
+    """(index, distance) of the point (N, 2) nearest xy (2,) among ``allowed`` (N,) bool (None: all);
+    (None, inf) when none is allowed."""
+    p = np.asarray(coords, np.float64).reshape(-1, 2)
+    d = np.hypot(p[:, 0] - float(xy[0]), p[:, 1] - float(xy[1]))
+    if allowed is not None:
+        d = np.where(np.asarray(allowed, bool), d, np.inf)
+    if not len(d) or not np.isfinite(d.min()):
+        return None, float("inf")
+    i = int(np.argmin(d))
+    return i, float(d[i])

@@ -39,8 +39,8 @@ def draw_view_text(app, dl, rect) -> None:
     else:
         what = {"single": st.latent.label, "interp": f"A->B t={st.interp.t:.2f} ({st.interp.method})",
                 "mix": f"style mix: slots 0..{st.interp.crossover - 1} from A, rest from B",
-                "psi_strip": "ψ strip"}[st.view]
-        crowd = f" · crowd {st.crowd.n}" if st.crowd.n > 1 and st.view != "psi_strip" else ""
+                "psi_strip": "ψ strip", "compare": f"compare: current + {len(st.compare.pinned)} pinned"}[st.view]
+        crowd = f" · crowd {st.crowd.n}" if st.crowd.n > 1 and st.view not in ("psi_strip", "compare") else ""
         text = f"{what} · ψ={st.psi:.2f}{crowd}" + (" · follow" if st.style.follow else "")
         n_edit = sum(1 for v in st.edit.steps.values() if v)
         if n_edit:

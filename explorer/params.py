@@ -58,6 +58,11 @@ CLUSTER = Param(0, 0, 64, integer=True)  # a latent's map cluster
 WINDOW_START = Param(0, 0, 10**7, integer=True)  # an imported clip's first frame
 EDIT_STEP = Param(0.0, -1000.0, 1000.0)  # a step along a direction (W units)
 EDIT_SLOT = Param(0, 0, 64, integer=True)  # either end of the edited W+ slot range
+COMPARE_PINS = Param(0, 0, 8, integer=True)  # latents pinned for the compare view
+PINS = Param(0, 0, 32, integer=True)  # joint pins stacked on one latent (direct manipulation)
+PIN_STEPS = Param(8, 0, 50, integer=True)  # most W+ refit steps of a pin (fewer when the budget needs it)
+PIN_BUDGET_S = Param(1.5, 0.1, 60.0)  # a pin's release -> result on screen (explorer.pin_jobs.RefitPace)
+PLOT_QUANTITIES = Param(1, 0, 4, integer=True)  # quantities the plot over time shows at once
 
 # ---------------------------------------------------------------------------------- jobs and exports
 DIRECTIONS_N = Param(2000, 64, 50000, integer=True, step=(500, 2000))  # latents to fit directions on

@@ -11,6 +11,8 @@ tensors), so every one pickles and a worker in another process could take them u
     curve       CurveRequest         CurveResult
     directions  DirectionsRequest    DirectionSet
     extend      ExtendRequest        ExtendResult (continuous playback: the next frames)
+    preview     PreviewRequest       PreviewResult (small looping figures: map tooltip, gallery)
+    pin         PinRequest           PinJobResult (direct manipulation: the W+ refitted to joint pins)
 
     worker.submit_request(LoadRequest("model.safetensors"))  # = worker.submit("load", ...)
 """
@@ -109,8 +111,32 @@ class ExtendRequest:
     target_speed: np.ndarray | None = field(default=None, repr=False)
 
 
+@dataclass(frozen=True)
+class PreviewRequest:
+    """The motions of map samples for small previews: ``ws`` (N, D) W or (N, L, D) W+ as given (no
+    truncation), ``keys`` (N,) the map indices they belong to (handed back), ``n_frames`` kept."""
+
+    kind: ClassVar[str] = "preview"
+    ws: np.ndarray = field(repr=False)
+    keys: tuple = ()
+    n_frames: int = 64
+
+
+@dataclass(frozen=True)
+class PinRequest:
+    """Refit the shown main character's W+ ``w_plus`` (L, D) (after ψ and edits) so that it meets every
+    pin of ``pins`` (dicts {frame, joint name, target [x, y, z] metres}, earlier pins included) with
+    ``steps`` Adam steps; ``spec`` (motion_spec) says how the W+ was made from the latent (ψ, edits)."""
+
+    kind: ClassVar[str] = "pin"
+    w_plus: np.ndarray = field(repr=False)
+    pins: tuple = ()
+    steps: int = P.PIN_STEPS.default
+    spec: dict = field(default_factory=dict)
+
+
 REQUEST_TYPES = {c.kind: c for c in (LoadRequest, MotionRequest, MapRequest, ImportRequest, ExportRequest,
-                                     CurveRequest, DirectionsRequest, ExtendRequest)}
+                                     CurveRequest, DirectionsRequest, ExtendRequest, PreviewRequest, PinRequest)}
 
 
 def expect(kind: str, payload):
@@ -154,6 +180,8 @@ class ModelInfo:
     rest: np.ndarray  # (J, 3) metres: the skeleton's rest pose (zero rotations)
     directions: DirectionSet | None = None  # the directions beside the checkpoint
     directions_note: str = ""  # why there are none
+    offsets: np.ndarray | None = None  # (J, 3) bone offsets, skeleton units (the UI's IK preview of a pin)
+    unit_to_metre: float = 0.01
 
 
 @dataclass
@@ -194,6 +222,34 @@ class ExtendResult:
     contacts: np.ndarray = field(repr=False)
     target_speed: np.ndarray = field(repr=False)
     seconds: float = 0.0
+
+
+@dataclass
+class PreviewResult:
+    """Joint positions (N, T, J, 3) float32 metres of the request's motions (``keys`` in its order),
+    the skeleton's ``parents`` (J,) and the job's seconds."""
+
+    keys: tuple
+    joints: np.ndarray = field(repr=False)
+    parents: np.ndarray = field(repr=False)
+    seconds: float = 0.0
+
+
+@dataclass
+class PinJobResult:
+    """A pin's refit: ``w`` the latent's new W+ (base64 like ``Latent.w``: before ψ and edits), ``pins``
+    as requested, ``joints`` (T, J, 3) metres the main character as the motion job will show it,
+    per-pin errors (cm) after the touch-up and of the generator alone, the other joints' mean change."""
+
+    w: str
+    pins: tuple
+    joints: np.ndarray = field(repr=False)
+    errors_cm: list = field(default_factory=list)
+    generator_errors_cm: list = field(default_factory=list)
+    other_change_cm: float = 0.0
+    steps: int = 0
+    seconds: float = 0.0
+    w_plus: np.ndarray | None = field(default=None, repr=False)  # (L, D) the shown W+ (after ψ and edits)
 
 
 @dataclass

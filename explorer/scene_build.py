@@ -119,7 +119,7 @@ def auto_camera(state: ExplorerState, motion: MotionResult, aspect: float) -> Or
     is seen from a little higher."""
     cam = OrbitCamera()
     crowd = [r for r in motion.roles if r not in GHOST_ROLES and r != "original"]
-    if len(crowd) > 1 and not motion.roles[0].startswith("psi="):
+    if len(crowd) > 1 and not in_a_row(motion.roles):
         cam.pitch_deg = 32.0
     cam.frame(framing_points(state, motion), aspect=aspect, margin=FRAME_MARGIN)
     return cam
@@ -141,6 +141,44 @@ def camera_for(state: ExplorerState, motion: MotionResult | None, aspect: float)
     return cam
 
 
+def in_a_row(roles) -> bool:
+    """The ψ strip and the compare view: characters side by side, none singled out."""
+    return bool(roles) and (roles[0].startswith("psi=") or any(r.startswith("pin ") for r in roles))
+
+
+def character_colors(state: ExplorerState, motion: MotionResult) -> np.ndarray:
+    """(B, 3) each character's colour: the palette in order; a ψ strip from blue to orange; a single
+    character picked on the map wears its cluster's colour; an imported original is ivory."""
+    roles = list(motion.roles)
+    colors = PALETTE[np.arange(len(roles)) % len(PALETTE)].copy()
+    if roles and roles[0].startswith("psi="):
+        for i, r in enumerate(roles):
+            colors[i] = psi_color(float(r[4:]))
+    elif state.crowd.n == 1:
+        c = state.latent.cluster
+        if c is not None and state.view == "single":
+            colors[0] = cluster_colors(max(state.map.k, c + 1))[c]
+    for i, r in enumerate(roles):
+        if r == "original":
+            colors[i] = ORIGINAL_COLOR
+    return colors
+
+
+def character_names(state: ExplorerState, roles) -> list[str]:
+    """Short names of the characters for labels and legends ('' where there is none): in the compare
+    view 'current · <label>' and '<k> · <label>' for pinned latent k."""
+    pinned = state.compare.pinned
+    out = []
+    for r in roles:
+        if r == "main" and state.view == "compare":
+            out.append(f"current · {state.latent.label}")
+        elif r.startswith("pin ") and 0 < int(r[4:]) <= len(pinned):
+            out.append(f"{r[4:]} · {pinned[int(r[4:]) - 1].label}")
+        else:
+            out.append("")
+    return out
+
+
 def build_scene(state: ExplorerState, motion: MotionResult, skeleton: Skeleton,
                 aspect: float = 16 / 9) -> tuple[SceneFrame, OrbitCamera, list]:
     """-> (SceneFrame, camera, labels): labels are (world xyz, text) for an on-screen overlay.
@@ -153,22 +191,15 @@ def build_scene(state: ExplorerState, motion: MotionResult, skeleton: Skeleton,
     pose = joints_all[b, fi] + shift
     roles = list(motion.roles)
     body = np.array([r not in GHOST_ROLES for r in roles])
-    colors = PALETTE[np.arange(len(roles)) % len(PALETTE)].copy()
+    colors = character_colors(state, motion)
     labels = []
-    if roles and roles[0].startswith("psi="):
-        for i, r in enumerate(roles):
-            colors[i] = psi_color(float(r[4:]))
-            labels.append((pose[i, :, :].max(0) * [0, 1, 0] + pose[i, 0] * [1, 0, 1] + [0, 0.25, 0], f"ψ {r[4:]}"))
-    elif state.crowd.n == 1:
-        c = state.latent.cluster
-        if c is not None and state.view == "single":
-            colors[0] = cluster_colors(max(state.map.k, c + 1))[c]
-        else:
-            colors[0] = PALETTE[0]
 
     def above(i):
         return pose[i].max(0) * [0, 1, 0] + pose[i, 0] * [1, 0, 1] + [0, 0.25, 0]
 
+    if roles and roles[0].startswith("psi="):
+        labels += [(above(i), f"ψ {r[4:]}") for i, r in enumerate(roles)]
+    labels += [(above(i), name) for i, name in enumerate(character_names(state, roles)) if name]
     for i, r in enumerate(roles):
         if r in ("ghost A", "ghost B"):
             labels.append((above(i), r[-1]))
@@ -180,7 +211,6 @@ def build_scene(state: ExplorerState, motion: MotionResult, skeleton: Skeleton,
             what = "edited reconstruction"
         for i, r in enumerate(roles):
             if r == "original":
-                colors[i] = ORIGINAL_COLOR
                 labels.append((above(i), "original"))
         if roles[0] == "main":
             text = what if "original" in roles else f"{what} · original: cyan sticks"
@@ -205,7 +235,7 @@ def build_scene(state: ExplorerState, motion: MotionResult, skeleton: Skeleton,
         joints=pose[main], parents=np.asarray(skeleton.parents), style=state.style.shape,
         colors=colors[main], contacts=contacts, foot_joints=np.asarray(skeleton.feet, np.int64),
         trail=trail, ghost=ghost, overlay=pose[on_top] if on_top.any() else None,
-        selected=0 if n_crowd > 1 and not roles[0].startswith("psi=") else None,
+        selected=0 if n_crowd > 1 and not in_a_row(roles) else None,
         joint_names=tuple(skeleton.names), rest=skeleton.rest,
     )
     return frame, camera_for(state, motion, aspect), labels

@@ -28,7 +28,7 @@ from modi import ModiError, atomic_write_text
 from . import params as P
 
 STATE_VERSION = 2  # 2: imported BVH, edit; version-1 files load with neither
-VIEWS = ("single", "interp", "mix", "psi_strip")
+VIEWS = ("single", "interp", "mix", "psi_strip", "compare")
 LAYOUTS = ("grid", "circle", "random")
 SHAPES = ("stick", "skinned")
 METHODS = ("umap", "tsne", "pca")
@@ -72,6 +72,7 @@ class Latent:
     map_xy: list | None = None
     cluster: int | None = None  # the map cluster it belongs to (colours the character)
     label: str = f"seed {P.SEED.default}"
+    pins: list | None = None  # joint pins {"frame", "joint" (name), "target" [x, y, z] m}: explorer.manipulation
 
     def has_value(self) -> bool:
         return self.w is not None or self.seed is not None
@@ -96,6 +97,8 @@ class Crowd:
     jitter: float = P.JITTER.default  # sigma of the latent jitter around the shown W
     time_offsets: bool = True
     seed: int = P.CROWD_SEED.default
+    members: list | None = None  # 'crowd from selection': the map indices shown, one character each (no jitter)
+    members_w: str | None = None  # their W (base64, len(members)·D float32, row-major): no map needed
 
 
 @dataclass
@@ -135,6 +138,11 @@ class MapParams:
     click_action: str = "current"  # what a map click sets: the current latent, A or B
     cluster: int | None = None  # 'play cluster': the cluster being cycled
     cluster_pos: int = P.CLUSTER_POS.default
+    selection: list | None = None  # map indices selected with the box or the lasso
+    filter_actions: list | None = None  # predicted-action names kept (None: every action)
+    filter_attribute: str | None = None  # the attribute score filter_range applies to
+    filter_range: list | None = None  # [lo, hi]: points whose score lies outside are filtered out
+    gallery: bool = False  # the gallery window of the selection's motions is open
 
 
 @dataclass
@@ -162,6 +170,23 @@ class Edit:
 
 
 @dataclass
+class Compare:
+    """View 'compare': the current latent beside the ``pinned`` Latents, all on one timeline."""
+
+    pinned: list = field(default_factory=list)  # Latent, at most P.COMPARE_PINS.hi
+
+
+@dataclass
+class Plot:
+    """The plot over time: is it open, which quantities (``explorer.curves_over_time.is_quantity``),
+    and the joint whose speed is plotted (a joint name; '' = the right hand, else the last joint)."""
+
+    open: bool = False
+    quantities: list = field(default_factory=lambda: ["joint_speed"])
+    joint: str = ""
+
+
+@dataclass
 class ExplorerState:
     version: int = STATE_VERSION
     checkpoint: str = ""
@@ -178,6 +203,8 @@ class ExplorerState:
     map: MapParams = field(default_factory=MapParams)
     imported: Imported | None = None
     edit: Edit = field(default_factory=Edit)
+    compare: Compare = field(default_factory=Compare)
+    plot: Plot = field(default_factory=Plot)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -204,7 +231,8 @@ class ExplorerState:
 
 _NESTED = {"latent": Latent, "a": Latent, "b": Latent, "interp": Interp, "crowd": Crowd,
            "playback": Playback, "style": Style, "map": MapParams,
-           "imported": Imported, "edit": Edit}
+           "imported": Imported, "edit": Edit, "compare": Compare, "plot": Plot}
+_LATENT_LISTS = ("pinned",)  # fields holding a list of Latent objects
 
 
 def _build(cls, d: dict, where: str):
@@ -219,6 +247,8 @@ def _build(cls, d: dict, where: str):
         sub = _NESTED.get(name)
         if sub is not None and value is not None:
             value = _build(sub, value, f"{where}.{name}")
+        elif name in _LATENT_LISTS and isinstance(value, list):
+            value = [_build(Latent, x, f"{where}.{name}[{i}]") for i, x in enumerate(value)]
         kw[name] = value
     return cls(**kw)
 
@@ -271,6 +301,27 @@ def _latent(where: str, lat: Latent | None, required: bool) -> None:
         raise StateError(f"{where}.map_xy: expected [x, y], got {lat.map_xy!r}")
     if not isinstance(lat.label, str):
         raise StateError(f"{where}.label: expected a string")
+    _pins(f"{where}.pins", lat.pins)
+
+
+def _pins(where: str, pins) -> None:
+    """None or a list of at most P.PINS.hi pins {"frame": int, "joint": name, "target": [x, y, z]}."""
+    if pins is None:
+        return
+    if not isinstance(pins, list) or len(pins) > P.PINS.hi:
+        raise StateError(f"{where}: expected a list of at most {P.PINS.hi} pins or null, got {pins!r}")
+    for i, pin in enumerate(pins):
+        at = f"{where}[{i}]"
+        if not isinstance(pin, dict) or set(pin) != {"frame", "joint", "target"}:
+            raise StateError(f"{at}: expected {{frame, joint, target}}, got {pin!r}")
+        _num(f"{at}.frame", pin["frame"], 0, P.FRAME.hi, integer=True)
+        if not isinstance(pin["joint"], str) or not pin["joint"]:
+            raise StateError(f"{at}.joint: expected a joint name, got {pin['joint']!r}")
+        t = pin["target"]
+        if not isinstance(t, list) or len(t) != 3:
+            raise StateError(f"{at}.target: expected [x, y, z] metres, got {t!r}")
+        for k, v in enumerate(t):
+            _num(f"{at}.target[{k}]", v, -1e4, 1e4)
 
 
 def _map_colouring(m: MapParams) -> None:
@@ -290,7 +341,7 @@ def validate(s: ExplorerState) -> ExplorerState:
     if s.version != STATE_VERSION:
         raise StateError(f"version: expected {STATE_VERSION}, got {s.version!r}")
     for name, part in (("interp", Interp), ("crowd", Crowd), ("playback", Playback), ("style", Style),
-                       ("map", MapParams), ("edit", Edit)):
+                       ("map", MapParams), ("edit", Edit), ("compare", Compare), ("plot", Plot)):
         if not isinstance(getattr(s, name), part):
             raise StateError(f"{name}: expected an object, got {type(getattr(s, name)).__name__}")
     for name in ("checkpoint", "checkpoint_hash"):
@@ -319,6 +370,7 @@ def validate(s: ExplorerState) -> ExplorerState:
     _param("crowd.jitter", c.jitter, P.JITTER)
     _flag("crowd.time_offsets", c.time_offsets)
     _param("crowd.seed", c.seed, P.CROWD_SEED)
+    _crowd_members(c)
     if s.camera is not None:
         if not isinstance(s.camera, dict):
             raise StateError("camera: expected an object or null")
@@ -349,6 +401,7 @@ def validate(s: ExplorerState) -> ExplorerState:
     _opt_int("map.cluster", m.cluster)
     _param("map.cluster_pos", m.cluster_pos, P.CLUSTER_POS)
     _map_colouring(m)
+    _map_selection(m)
     im = s.imported
     if im is not None:
         if not isinstance(im.path, str) or not im.path:
@@ -378,7 +431,88 @@ def validate(s: ExplorerState) -> ExplorerState:
             raise StateError(f"edit.slots: from {e.slots[0]} is after to {e.slots[1]}")
     if e.selected is not None and not isinstance(e.selected, str):
         raise StateError("edit.selected: expected a direction name or null")
+    _compare(s.compare)
+    _plot(s.plot)
     return s
+
+
+def _compare(c: Compare) -> None:
+    """compare.pinned: a list of at most P.COMPARE_PINS.hi valid latents."""
+    n = P.COMPARE_PINS.hi
+    if not isinstance(c.pinned, list) or len(c.pinned) > n:
+        raise StateError(f"compare.pinned: expected a list of at most {n} latents, got {c.pinned!r}")
+    for i, lat in enumerate(c.pinned):
+        if not isinstance(lat, Latent):
+            raise StateError(f"compare.pinned[{i}]: expected a latent object")
+        _latent(f"compare.pinned[{i}]", lat, True)
+
+
+def _plot(p: Plot) -> None:
+    """plot.open, plot.quantities (distinct known names, at most P.PLOT_QUANTITIES.hi), plot.joint."""
+    from .curves_over_time import is_quantity, quantity_names
+
+    _flag("plot.open", p.open)
+    n = P.PLOT_QUANTITIES.hi
+    if not isinstance(p.quantities, list) or len(p.quantities) > n or len(set(map(str, p.quantities))) < len(
+            p.quantities):
+        raise StateError(f"plot.quantities: expected a list of at most {n} different names, got {p.quantities!r}")
+    for i, q in enumerate(p.quantities):
+        if not isinstance(q, str) or not is_quantity(q):
+            raise StateError(f"plot.quantities[{i}]: {q!r} is not one of {', '.join(quantity_names())}")
+    if not isinstance(p.joint, str):
+        raise StateError(f"plot.joint: expected a joint name, got {p.joint!r}")
+
+
+def _index_list(where: str, v, max_len: int) -> None:
+    """v is None or a list of at most max_len distinct non-negative integers."""
+    if v is None:
+        return
+    if not isinstance(v, list) or len(v) > max_len:
+        raise StateError(f"{where}: expected a list of at most {max_len} map indices or null")
+    for i, x in enumerate(v):
+        _opt_int(f"{where}[{i}]", x)
+    if len(set(v)) < len(v):
+        raise StateError(f"{where}: map indices repeat")
+
+
+def _crowd_members(c: Crowd) -> None:
+    """crowd.members (1..CROWD_N.hi map indices, as many as crowd.n) and their W crowd.members_w."""
+    _index_list("crowd.members", c.members, P.CROWD_N.hi)
+    if (c.members is None) != (c.members_w is None):
+        raise StateError("crowd.members and crowd.members_w: set both or neither")
+    if c.members is None:
+        return
+    if not c.members or len(c.members) != c.n:
+        raise StateError(f"crowd.members: {len(c.members)} members for a crowd of {c.n}")
+    if not isinstance(c.members_w, str):
+        raise StateError("crowd.members_w: expected a base64 string")
+    if len(decode_w(c.members_w, "crowd.members_w")) % len(c.members):
+        raise StateError(f"crowd.members_w: not one W per member ({len(c.members)})")
+
+
+def _map_selection(m: MapParams) -> None:
+    """map.selection, map.gallery and the filters (action names, an attribute range [lo, hi])."""
+    from modi import ATTRIBUTE_ALIASES, ATTRIBUTES
+
+    _index_list("map.selection", m.selection, P.MAP_N.hi)
+    _flag("map.gallery", m.gallery)
+    if m.filter_actions is not None and (not isinstance(m.filter_actions, list)
+                                         or not all(isinstance(a, str) for a in m.filter_actions)):
+        raise StateError(f"map.filter_actions: expected a list of action names or null, got {m.filter_actions!r}")
+    a = m.filter_attribute
+    if a is not None and (not isinstance(a, str) or (a not in ATTRIBUTES and a not in ATTRIBUTE_ALIASES)):
+        raise StateError(f"map.filter_attribute: {a!r} is not an attribute; known: {', '.join(ATTRIBUTES)}")
+    r = m.filter_range
+    if r is None:
+        return
+    if a is None:
+        raise StateError("map.filter_range: needs map.filter_attribute")
+    if not isinstance(r, list) or len(r) != 2:
+        raise StateError(f"map.filter_range: expected [lo, hi], got {r!r}")
+    for i, x in enumerate(r):
+        _num(f"map.filter_range[{i}]", x, -1e12, 1e12)
+    if r[0] > r[1]:
+        raise StateError(f"map.filter_range: lo {r[0]} is above hi {r[1]}")
 
 
 # ---------------------------------------------------------------------------------- files

@@ -18,9 +18,13 @@ in the next, up in the one after), exactly like a user.  A script is a JSON list
     {"drop": ["walk.bvh"]}                                    files dropped onto the window
     {"mouse": [x, y]}                                         move the mouse (e.g. off a tooltip)
     {"click": "browse_import"}                                click the centre of a recorded widget
+    {"click": "plot_0", "at": [0.75, 0.5]}                    ... or that point of it (fractions of its box)
     {"open": "Edit (directions)", "close": ["Truncation"]}    open / close control panels
     {"wait": "import" | "idle", "timeout": 60}                 until the import / every job is done
     {"delete": "walk.bvh"}                                    a file vanishes from under the app
+
+Map steps (hover, box / lasso selection, a click until its motion, the gallery): ``testing_map``;
+dragging a joint to pin it, Ctrl+Z / Ctrl+Y: ``testing_pins``.
 
 The report (JSON) has timings, the final selection/state and per-step measurements.
 """
@@ -33,6 +37,8 @@ import time
 
 import numpy as np
 from imgui_bundle import imgui
+
+from . import testing_map, testing_pins
 
 
 def intent(ctl, name: str):
@@ -99,7 +105,8 @@ class Runner:
                 "map": lambda: ctl.map is not None,
                 "map_final": lambda: ctl.map_stage == "final",
                 "import": lambda: not ctl.imports.pending and not ctl.motion_pending,
-                "idle": lambda: not ctl.busy and not ctl.motion_pending}[what]
+                "idle": lambda: not ctl.busy and not ctl.motion_pending,
+                "gallery": lambda: testing_map.gallery_ready(self.app)}[what]
         while not cond():
             if time.perf_counter() - t0 > timeout:
                 raise TimeoutError(f"waited {timeout} s for {what}")
@@ -151,13 +158,14 @@ class Runner:
                 "p99_ms": float(np.percentile(t, 99) * 1000), "max_ms": float(t.max() * 1000),
                 "fps_mean": float(1 / t.mean()), "motions_shown_during_drag": len(versions)}
 
-    def click_widget(self, name: str) -> None:
-        """Press and release the left button at the centre of a widget recorded this frame."""
+    def click_widget(self, name: str, at=(0.5, 0.5)) -> None:
+        """Press and release the left button on a widget recorded this frame, at fractions ``at`` of
+        its box (default the centre)."""
         io = imgui.get_io()
         if name not in self.app.ui.rects:
             raise KeyError(f"no widget {name!r} on screen (recorded: {sorted(self.app.ui.rects)})")
         x0, y0, x1, y1 = self.app.ui.rects[name]
-        io.add_mouse_pos_event((x0 + x1) / 2, (y0 + y1) / 2)
+        io.add_mouse_pos_event(x0 + float(at[0]) * (x1 - x0), y0 + float(at[1]) * (y1 - y0))
         self.app.frame()
         io.add_mouse_button_event(0, True)
         self.app.frame()
@@ -175,6 +183,8 @@ class Runner:
         out: dict = {"step": s}
         if "wait" in s:
             out["seconds"] = self.wait(s["wait"], float(s.get("timeout", 60)))
+            if s["wait"] == "gallery":
+                out["rect"] = list(self.app.ui.rects["gallery_window"])
         elif "click_map_point" in s:
             i = s["click_map_point"]
             if i == "isolated":  # the sample farthest from its neighbours: unambiguous to click
@@ -189,6 +199,7 @@ class Runner:
         elif "drag" in s:
             out.update(self.drag(s["drag"], float(s.get("from", 0.1)), float(s.get("to", 0.9)),
                                  int(s.get("frames", 30))))
+            out["frame"] = self.app.ctl.state.playback.frame
         elif "key" in s:
             self.key(s["key"])
         elif "frames" in s:
@@ -202,8 +213,15 @@ class Runner:
             self.app.frame()
         elif "ctl" in s:
             intent(self.app.ctl, s["ctl"])(*s.get("args", []), **s.get("kwargs", {}))
+        elif any(k in s for k in testing_map.STEPS):
+            out.update(testing_map.run_step(self, s))
+        elif any(k in s for k in testing_pins.STEPS):
+            out.update(testing_pins.run_step(self, s))
+        elif "click" in s and s.get("until") == "motion":
+            out.update(testing_map.click_until_motion(self, s["click"], float(s.get("timeout", 10))))
         elif "click" in s:
-            self.click_widget(s["click"])
+            self.click_widget(s["click"], s.get("at", (0.5, 0.5)))
+            out["frame"] = self.app.ctl.state.playback.frame
         elif "mouse" in s:
             imgui.get_io().add_mouse_pos_event(float(s["mouse"][0]), float(s["mouse"][1]))
             self.app.frame()
@@ -233,6 +251,7 @@ class Runner:
         r["latent_label"] = ctl.state.latent.label
         r["psi"] = ctl.state.psi
         r["view"] = ctl.state.view
+        r["map_selection"] = testing_map.summary(ctl)
         r["map_stage"], r["map_method"] = ctl.map_stage, ctl.map.method if ctl.map is not None else None
         r["map_from_cache"] = ctl.map_from_cache
         r["roles"] = list(ctl.motion.roles) if ctl.motion is not None else []

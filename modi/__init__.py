@@ -34,6 +34,8 @@ _EXPORTS = {
     "clip_to_representation": "modi.motion.representation", "rebase_window": "modi.motion.representation",
     "JointMap": "modi.motion.retarget", "map_joints": "modi.motion.retarget", "read_joint_map": "modi.motion.retarget",
     "retarget_bvh": "modi.motion.retarget",
+    "joint_speed_curve": "modi.motion.curves", "root_speed_curve": "modi.motion.curves",
+    "foot_height_curve": "modi.motion.curves", "sliding_score": "modi.motion.curves",
     # the model
     "Model": "modi.model", "MotionBatch": "modi.model", "load_model": "modi.model",
     "load_encoder": "modi.nn.encoder", "invert": "modi.nn.encoder",

@@ -18,6 +18,7 @@ MARKER_A = (1.0, 0.55, 0.1)
 MARKER_B = (0.2, 0.8, 1.0)
 MARKER_CURRENT = (1.0, 1.0, 1.0)
 HIGHLIGHT = (1.0, 0.95, 0.3)
+SELECTED = (0.95, 0.95, 0.95)
 
 
 def path_ribbon(path: np.ndarray, width_px: float, size: tuple[int, int], color) -> np.ndarray:
@@ -133,11 +134,12 @@ class MapRenderer:
         return out
 
     def draw(self, points: np.ndarray, colors: np.ndarray | None = None, size_px: float = 4.0,
-             current=None, a=None, b=None, path=None, highlight=None, size=None):
+             current=None, a=None, b=None, path=None, highlight=None, selected=None, size=None):
         """Render the map and return its texture.
 
         points (N, 2) in [0, 1]^2; colors (N, 3) in [0, 1] (default grey); current / a / b: (x, y)
-        markers; path: (M, 2) polyline; highlight: indices of points to ring."""
+        markers; path: (M, 2) polyline; highlight: indices of points to ring; selected: indices of the
+        selection (a thinner white ring each)."""
         if size is not None:
             self.resize(size)
         pts = np.asarray(points, np.float32).reshape(-1, 2)
@@ -147,6 +149,10 @@ class MapRenderer:
             raise RenderError(f"map colors must be (N={n}, 3), got {cols.shape}")
         self._upload_points(pts, cols, size_px)  # the cached scatter is re-drawn only after an upload
         marks = []
+        if selected is not None and len(np.atleast_1d(selected)):
+            idx = np.asarray(selected, np.int64).reshape(-1)
+            idx = idx[(idx >= 0) & (idx < n)]
+            marks.append(self._pack(pts[idx], SELECTED, size_px * 1.9 + 2.0, STYLE_RING))
         if highlight is not None and len(np.atleast_1d(highlight)):
             idx = np.asarray(highlight, np.int64).reshape(-1)
             idx = idx[(idx >= 0) & (idx < n)]

@@ -36,6 +36,12 @@ class UI:
     browser: object | None = None  # explorer.file_browser.FileBrowser while the built-in chooser is open
     browser_just_opened: bool = False
     native_dialog: object | None = None  # explorer.file_browser.NativeDialog while one is pending
+    map_drag: object | None = None  # explorer.widgets.map_panel.MapDrag while a box / lasso is drawn
+    show_filter: bool = False  # the map's filter controls are shown
+    preview_drawn: int | None = None  # the map index whose tooltip animation was drawn this frame
+    gallery_drawn: int = 0  # gallery cells drawn with their animation this frame
+    late_figures: list = field(default_factory=list)  # (map index, x, y, size) of figure boxes still empty
+    plot_scrub: bool = False  # a click on the plot over time is being dragged (it moves the playhead)
 
 
 def record(ui: UI, name: str) -> None:

@@ -16,7 +16,7 @@ SHORTCUTS = (
     ("F", "frame the character(s)"),
     ("C", "camera follows the character"),
     ("R", "reset the camera (auto-frame)"),
-    ("1 2 3 4", "view: current / interpolate A->B / style mix / ψ strip"),
+    ("1 2 3 4 5", "view: current / interpolate A->B / style mix / ψ strip / compare"),
     ("A / B", "set endpoint A / B to the current motion"),
     ("G", "random seed"),
     ("N", "next sample of the playing cluster"),
@@ -25,13 +25,18 @@ SHORTCUTS = (
     ("Ctrl+O", "import a BVH (file dialog)"),
     ("H / Esc", "show / hide this help"),
     ("Left drag", "orbit the camera"),
+    ("Left drag a joint (highlighted)", "pin it there at this frame: the motion is refitted; Ctrl+Z / Ctrl+Y undo, redo"),
     ("Right drag, Shift+Left drag", "pan"),
     ("Wheel", "zoom"),
     ("Map: click a point", "play that sample"),
     ("Map: click empty space", "blend the nearest samples' W"),
     ("Map: right-click a point", "set it as A or B, play its cluster"),
+    ("Map: hover a point", "its motion plays in the tooltip"),
+    ("Map: Shift+drag / Ctrl+drag", "select the points in a box / a lasso: crowd or gallery of them"),
     ("Drop a .bvh onto the window", "import it: encode 64 frames, show beside the original"),
     ("Edit: right-click a slider", "step back to 0"),
+    ("Compare & plot panel", "pin motions, compare them side by side, plot speeds or scores over time"),
+    ("Plot: click or drag", "move the playhead to that frame"),
 )
 
 

@@ -1,8 +1,9 @@
 """The latent map: points coloured by cluster, attribute score or predicted action (with a legend),
 each cluster labelled with its majority predicted action and purity, the space it is built on (W
-or what the motions do) with each space's NMI, hover tooltip, click = play that sample, click in
-empty space = blended W, right-click = set A/B, markers for the current W and A/B, the A→B path,
-and 'play cluster' buttons."""
+or what the motions do) with each space's NMI, hover tooltip (the sample's motion playing in it),
+click = play that sample, click in empty space = blended W, right-click = set A/B, Shift / Ctrl +
+drag = box / lasso selection (``widgets.selection``: crowd, gallery, filters), markers for the
+current W and A/B, the A→B path, and 'play cluster' buttons."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from ..map_colours import SPACE_NAMES, spread_labels
 from ..params import MAP_K, MAP_N
 from ..scene_build import cluster_colors
 from ..state import CLICK_ACTIONS, MAP_COLOURS, MAP_SPACES, METHODS
+from . import selection
 from .common import UI, dim, dim_wrapped, record, rgb, tip, u32
 
 PICK_PX = 7.0
@@ -71,23 +73,24 @@ def _image(ui: UI) -> None:
     mp = imgui.get_io().mouse_pos
     xy = np.array([(mp.x - x0) / s, 1.0 - (mp.y - y0) / s])
     hovered = imgui.is_item_hovered()
+    dragging = selection.track_drag(ui, xy, hovered)  # Shift / Ctrl + drag: box / lasso
     hit = None
-    if hovered:
-        i, d = ctl.map.nearest(xy, 1)
-        hit = int(i[0]) if d[0] * s <= PICK_PX else None
+    if hovered and not dragging:
+        hit = ctl.selection.pick(xy, PICK_PX / s)  # filtered-out points are not pickable
         ctl.hover_map(hit)
         if hit is not None:
             lab = "…" if ctl.map_stage == "pca" else str(int(ctl.map.labels[hit]))
-            imgui.set_tooltip(f"#{hit} · seed {int(ctl.map.seeds[hit])} · cluster {lab}{_point_facts(ctl, hit)}\n"
-                              "click: play · right-click: set A/B")
+            selection.point_tooltip(ui, hit, f"#{hit} · seed {int(ctl.map.seeds[hit])} · cluster {lab}"
+                                    f"{_point_facts(ctl, hit)}\nclick: play · right-click: set A/B")
         else:
-            imgui.set_tooltip(f"({xy[0]:.2f}, {xy[1]:.2f}) click: blend the nearest samples' W")
+            imgui.set_tooltip(f"({xy[0]:.2f}, {xy[1]:.2f}) click: blend the nearest samples' W\n{selection.HINT}")
     elif m.hovered is not None:
         ctl.hover_map(None)
     _cluster_labels(ui, x0, y0, s)
-    if hovered and imgui.is_mouse_clicked(imgui.MouseButton_.left):
+    selection.draw_drag(ui, x0, y0, s)
+    if hovered and not dragging and imgui.is_mouse_clicked(imgui.MouseButton_.left):
         ctl.click_map(xy, pick_radius=PICK_PX / s)
-    if hovered and hit is not None and imgui.is_mouse_clicked(imgui.MouseButton_.right):
+    if hovered and not dragging and hit is not None and imgui.is_mouse_clicked(imgui.MouseButton_.right):
         ui.context_point = hit
         imgui.open_popup("map_point_menu")
     if imgui.begin_popup("map_point_menu"):
@@ -140,7 +143,9 @@ def draw(ui: UI) -> None:
         imgui.progress_bar(prog[0], imgui.ImVec2(-1, 0), prog[1][:60])
     _controls(ui)
     _image(ui)
+    selection.selection_bar(ui)
     _legend(ui)
+    selection.filters(ui)
     _nmi_line(ui)
     mk = ctl.map_markers()
     imgui.text_colored(imgui.ImVec4(1, 1, 1, 1), "ring: current")
