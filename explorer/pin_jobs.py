@@ -26,7 +26,7 @@ from .requests import PinJobResult, PinRequest
 from .state import encode_w
 
 WHERE = "latent.pins"
-AFTER_REFIT_S = 0.5  # of the budget, left for the rest of the job, the pipe and the UI frame that shows it
+AFTER_REFIT_S = 0.7  # of the budget, left for the rest of the job, the pipe and the UI frame that shows it
 
 
 class RefitPace:
