@@ -108,6 +108,16 @@ class ToMotion(nn.Module):
         return out
 
 
+def input_latents(mapping, z_or_w: torch.Tensor, input_space: str, mix_with: torch.Tensor | None = None):
+    """(w, mix_with) in W / W+ for an input in ``input_space`` ('z': both through ``mapping``;
+    'w' or 'w+': as given)."""
+    if input_space == "z":
+        return mapping(z_or_w), (None if mix_with is None else mapping(mix_with))
+    if input_space in ("w", "w+"):
+        return z_or_w, mix_with
+    raise ValueError(f"input_space must be 'z', 'w' or 'w+', got {input_space!r}")
+
+
 def broadcast_wplus(w: torch.Tensor, n_latent: int, latent_dim: int) -> torch.Tensor:
     """(B, D) W, (B, 1, D) or (B, n_latent, D) W+ -> (B, n_latent, D) (a view where possible)."""
     if w.dim() == 2:
@@ -213,14 +223,7 @@ class Generator(nn.Module):
                 mean_w: torch.Tensor | None = None, mix_with: torch.Tensor | None = None,
                 crossover: int | None = None, return_latents: bool = False):
         """Generate from Z (B, D), W (B, D) or W+ (B, n_latent, D) with truncation and mixing."""
-        if input_space == "z":
-            w = self.mapping(z_or_w)
-            if mix_with is not None:
-                mix_with = self.mapping(mix_with)
-        elif input_space in ("w", "w+"):
-            w = z_or_w
-        else:
-            raise ValueError(f"input_space must be 'z', 'w' or 'w+', got {input_space!r}")
+        w, mix_with = input_latents(self.mapping, z_or_w, input_space, mix_with)
         wplus = self.broadcast(w)
         if mix_with is not None:
             wplus = self.mix(wplus, mix_with, crossover if crossover is not None else self.n_latent // 2)

@@ -30,7 +30,7 @@ import time
 import torch
 import torch.nn.functional as F
 
-from modi.nn.generator import Generator, PoolUp, broadcast_wplus
+from modi.nn.generator import Generator, PoolUp, broadcast_wplus, input_latents
 from modi.nn.layers import SQRT2, fused_leaky_relu, gaussian_time_matrix, upsample_time
 from modi.nn.skeleton_conv import SkeletonConv, SkeletonUpConv
 
@@ -344,14 +344,7 @@ class InferenceGenerator:
         """As ``Generator.forward``: from Z (B, D), W (B, D) or W+ (B, n_latent, D) with truncation
         (about ``mean_w`` (D,)) and style mixing."""
         with torch.no_grad():
-            if input_space == "z":
-                w = self.mapping(z_or_w)
-                if mix_with is not None:
-                    mix_with = self.mapping(mix_with)
-            elif input_space in ("w", "w+"):
-                w = z_or_w
-            else:
-                raise ValueError(f"input_space must be 'z', 'w' or 'w+', got {input_space!r}")
+            w, mix_with = input_latents(self.mapping, z_or_w, input_space, mix_with)
             if mix_with is not None:
                 a, b = self.broadcast(w), self.broadcast(mix_with)
                 cross = crossover if crossover is not None else self.n_latent // 2
