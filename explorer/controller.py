@@ -478,6 +478,15 @@ class Controller:
             else:
                 setattr(self.state.style, key, value)
 
+    def accepts(self, trial: ExplorerState) -> bool:
+        """Whether a changed copy of the state validates; its error is shown when it does not."""
+        try:
+            validate(trial)
+        except StateError as exc:
+            self.error(str(exc))
+            return False
+        return True
+
     def set_map_params(self, **kw) -> None:
         """n, method, k of the map (validated; a change requests a new map)."""
         trial = self.state.copy()
@@ -485,10 +494,7 @@ class Controller:
             if key not in ("n", "method", "k"):
                 raise ModiError(f"map has no parameter {key!r}")
             setattr(trial.map, key, value)
-        try:
-            validate(trial)
-        except StateError as exc:
-            self.error(str(exc))
+        if not self.accepts(trial):
             return
         for key, value in kw.items():
             setattr(self.state.map, key, value)
@@ -548,10 +554,7 @@ class Controller:
         trial.map.colour = mode
         if attribute is not None:
             trial.map.colour_attribute = attribute
-        try:
-            validate(trial)
-        except StateError as exc:
-            self.error(str(exc))
+        if not self.accepts(trial):
             return
         self.state.map.colour, self.state.map.colour_attribute = trial.map.colour, trial.map.colour_attribute
 
@@ -563,10 +566,7 @@ class Controller:
             return
         trial = self.state.copy()
         trial.map.space = space
-        try:
-            validate(trial)
-        except StateError as exc:
-            self.error(str(exc))
+        if not self.accepts(trial):
             return
         self.state.map.space = space
         self.request_map()

@@ -13,7 +13,7 @@ import numpy as np
 from . import params as P
 from .map_select import filter_mask, select_indices
 from .mapgeo import nearest_allowed
-from .state import StateError, encode_w, validate
+from .state import encode_w
 
 _KEEP = object()  # set_filter: leave this filter as it is
 
@@ -57,10 +57,7 @@ class SelectionIntents:
             t.filter_range = None if rng is None else [float(rng[0]), float(rng[1])]
         if t.filter_attribute is None:
             t.filter_range = None
-        try:
-            validate(trial)
-        except StateError as exc:
-            self.host.error(str(exc))
+        if not self.host.accepts(trial):
             return
         m = self.host.state.map
         m.filter_actions, m.filter_attribute, m.filter_range = t.filter_actions, t.filter_attribute, t.filter_range
