@@ -13,3 +13,17 @@ def settle(ctl, timeout: float = 60.0) -> None:
                 return
         assert time.monotonic() < end, "worker did not settle"
         time.sleep(0.005)
+
+
+def loaded_controller(ckpt, state):
+    """A Controller on the in-process worker with a real Session (``.session``), the checkpoint
+    loaded and every job settled."""
+    from explorer.controller import Controller
+    from explorer.jobs import Session, make_worker
+
+    session = Session(embed_server=False)
+    c = Controller(state, make_worker(session))
+    c.load_checkpoint(ckpt)
+    settle(c)
+    c.session = session
+    return c

@@ -6,11 +6,9 @@ import json
 
 import numpy as np
 import pytest
-from ctl_helpers import settle
+from ctl_helpers import loaded_controller, settle
 
 from explorer import curves_over_time as C
-from explorer.controller import Controller
-from explorer.jobs import Session, make_worker
 from explorer.latents import GHOST_ROLES, broadcast, latent_w, truncate, w_avg
 from explorer.scene_build import build_scene, character_colors
 from explorer.state import ExplorerState, Latent, StateError, encode_w, load_state, save_state
@@ -23,12 +21,8 @@ def ctl(tiny_ckpt, cache_dir):
     state = ExplorerState()
     state.map.n, state.map.method, state.map.k = 64, "pca", 4
     state.playback.continuous = False  # the 64-frame window: no continuation requests
-    session = Session(embed_server=False)
-    c = Controller(state, make_worker(session))
-    c.load_checkpoint(tiny_ckpt)
-    settle(c)
+    c = loaded_controller(tiny_ckpt, state)
     assert c.model_info is not None and c.motion is not None, c.messages
-    c.session = session
     yield c
     c.worker.close()
 

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from ctl_helpers import settle
+from ctl_helpers import loaded_controller, settle
 
 from explorer.controller import Controller
 from explorer.jobs import Session, make_worker
@@ -20,12 +20,8 @@ from explorer.worker import Worker
 def ctl(tiny_ckpt, cache_dir):
     state = ExplorerState()
     state.map.n, state.map.method, state.map.k = 96, "pca", 4
-    session = Session(embed_server=False)
-    c = Controller(state, make_worker(session))
-    c.load_checkpoint(tiny_ckpt)
-    settle(c)
+    c = loaded_controller(tiny_ckpt, state)
     assert c.model_info is not None and c.map_stage == "final" and c.motion is not None, c.messages
-    c.session = session
     yield c
     c.worker.close()
 

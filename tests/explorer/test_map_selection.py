@@ -7,11 +7,9 @@ import json
 
 import numpy as np
 import pytest
-from ctl_helpers import settle
+from ctl_helpers import loaded_controller, settle
 
 from explorer import mapgeo
-from explorer.controller import Controller
-from explorer.jobs import Session, make_worker
 from explorer.latents import crowd_layout, frame_offsets
 from explorer.map_colours import MapMotion
 from explorer.map_select import dimmed, filter_mask, select_indices
@@ -135,12 +133,8 @@ def ctl(tiny_ckpt, cache_dir):
     state = ExplorerState()
     state.map.n, state.map.method, state.map.k = 96, "pca", 4
     state.psi = 1.0
-    session = Session(embed_server=False)
-    c = Controller(state, make_worker(session))
-    c.load_checkpoint(tiny_ckpt)
-    settle(c)
+    c = loaded_controller(tiny_ckpt, state)
     assert c.model_info is not None and c.map_stage == "final" and c.motion is not None, c.messages
-    c.session = session
     yield c
     c.worker.close()
 
