@@ -4,7 +4,8 @@ encode it into W+.
     BVH --modi.io.bvh.read_bvh--> BVHData --modi.motion.representation.bvh_to_clip--> Clip (model joints by name,
     30 fps; SkeletonError names the missing joints) --> representation (E, 4, T), held up to 64
     frames --> window [start, start + 64), rebased (its trajectory starts at x = z = 0, like every
-    generated motion) --> W+ by the encoder, else by optimisation.
+    generated motion) --> W+ by the encoder and its default refinement steps (``modi.encode_window``,
+    about 0.25 s), else by optimisation.
 
 Which encoder: the path given (an error if it does not load), else $MODI_ENCODER, else
 ``<ckpt stem>.encoder.safetensors`` / ``encoder.safetensors`` beside the checkpoint (the shipped
@@ -185,17 +186,13 @@ def fit_errors(model, raw: np.ndarray, w_plus: np.ndarray) -> dict:
 def encode_window(model, raw: np.ndarray, method: str, enc_cache: EncoderCache, encoder_path: str | None = None,
                   steps: int = OPT_STEPS.default, progress=None, cancelled=None) -> tuple[np.ndarray | None, str, str, str]:
     """(W+ (L, D) or None if cancelled, method used, encoder file, note)."""
-    import torch
-
     note = ""
     if method != "optimisation":
         enc, file, note = find_encoder(model, enc_cache, encoder_path)
         if enc is not None:
-            from modi import invert
+            import modi
 
-            with torch.no_grad():
-                w = invert(model, torch.as_tensor(raw)[None], enc)
-            return w[0].cpu().numpy().astype(np.float32), "encoder", file, ""
+            return modi.encode_window(model, enc, raw), "encoder", file, ""
     t0 = time.perf_counter()
     w = optimise(model, raw, steps=steps, progress=progress, cancelled=cancelled)
     if w is not None and note:

@@ -48,7 +48,7 @@ _EXPORTS = {
     "frame_errors_cm": "modi.apps.inversion",
     "pad_rep": "modi.apps.clips", "load_clip": "modi.apps.clips", "save_clip": "modi.apps.clips",
     "invert_clip": "modi.apps.clips", "complete": "modi.apps.clips", "inbetween": "modi.apps.clips",
-    "reconstruct_clip": "modi.apps.clips", "Reconstruction": "modi.apps.clips",
+    "reconstruct_clip": "modi.apps.clips", "Reconstruction": "modi.apps.clips", "encode_window": "modi.apps.clips",
     "fuse": "modi.apps.clips", "denoise": "modi.apps.clips", "edit_spatial": "modi.apps.clips",
     # latent space
     "ATTRIBUTES": "modi.latent.attributes", "ATTRIBUTE_ALIASES": "modi.latent.attributes",

@@ -294,6 +294,12 @@ class Model:
             gen.compile(mode)
         return gen
 
+    def latent_synthesis(self, w: torch.Tensor) -> torch.Tensor:
+        """W+ (B, L, D) -> normalised motion (B, E, K, T) with gradients to ``w`` only, through the
+        fused copy (:meth:`fast_generator`): what fits on W+ (inversion, clip fits, pins) step
+        through. Equal to ``G.synthesis`` within float rounding, gradients included."""
+        return self.fast_generator().latent_synthesis(w.to(self.device))
+
     @torch.no_grad()
     def synthesize_raw(self, w: torch.Tensor, batch: int = 64, fast: bool = False) -> torch.Tensor:
         """W (B, D) or W+ (B, L, D) -> un-normalised representation (B, E, 4, T) float32.

@@ -34,6 +34,9 @@ from modi.nn.encoder import invert, parse_mask
 WIN, STRIDE, SEAM = 64, 32, 16
 # whole-clip reconstruction (docs/results.md, "Whole-clip reconstruction of unseen clips")
 RECON_STRIDE, RECON_STEPS, RECON_LR, RECON_MIN_ERROR, RECON_REF_ERROR, RECON_TRIM = 32, 1, 0.03, 0.0, 5.0, 4
+# the default refinement: RECON_STEP_BUDGET window-steps, at least RECON_STEPS steps (a 64-frame
+# import, one window, gets 2 steps: 1.87 -> 1.60 cm on eval-encoder's 16 windows, ~0.25 s)
+RECON_STEP_BUDGET = 2
 EDGE = 8  # a generated window's last frames drift towards one shared pose (the convolutions' zero
 #           padding); prediction keeps them out of its output
 
@@ -392,7 +395,7 @@ def fit_clip_wplus(model, windows: np.ndarray, starts: list[int], quats: np.ndar
     opt = torch.optim.Adam([delta], lr=lr)
     with torch.enable_grad():
         for step in range(steps):
-            pred = model.G.synthesis(w0 + scale * delta)
+            pred = model.latent_synthesis(w0 + scale * delta)
             q = norm.denormalize(pred)[:, :j].permute(0, 3, 1, 2)  # (n, 64, J, 4)
             sign = torch.where((q.detach() * ref[idx_on]).sum(-1, keepdim=True) < 0, -1.0, 1.0)
             if step == 0 and ref_error > 0:  # windows that already fit take smaller steps
@@ -411,6 +414,12 @@ def fit_clip_wplus(model, windows: np.ndarray, starts: list[int], quats: np.ndar
     return w_all
 
 
+def default_steps(n_windows: int) -> int:
+    """Refinement steps of a clip cut into ``n_windows`` windows when none are asked for: the cost of
+    a step grows with the windows, so a short clip gets more of them (one window: 2, else 1)."""
+    return max(RECON_STEPS, RECON_STEP_BUDGET // max(1, int(n_windows)))
+
+
 def reconstruct_rep(model, encoder, rep: np.ndarray, steps: int | None = None, stride: int | None = None,
                     root: str = "input", lr: float | None = None, min_error: float | None = None,
                     ref_error: float | None = None, trim: int | None = None):
@@ -423,10 +432,9 @@ def reconstruct_rep(model, encoder, rep: np.ndarray, steps: int | None = None, s
     weights that skip ``trim`` edge frames (:func:`blend_weights`). ``root`` 'input' keeps the
     input's root trajectory (ground velocity, height) exactly and takes the pose (every rotation,
     the root's included) and the contacts from the generator; 'model' takes the root from the
-    generator too. None takes the RECON_* defaults."""
+    generator too. None takes the RECON_* defaults (``steps``: :func:`default_steps`)."""
     if root not in ("input", "model"):
         raise ValueError(f"root must be 'input' or 'model', got {root!r}")
-    steps = RECON_STEPS if steps is None else int(steps)
     stride = RECON_STRIDE if stride is None else int(stride)
     lr = RECON_LR if lr is None else lr
     min_error = RECON_MIN_ERROR if min_error is None else min_error
@@ -439,6 +447,7 @@ def reconstruct_rep(model, encoder, rep: np.ndarray, steps: int | None = None, s
     padded = pad_rep(rep, j)
     quats = np.ascontiguousarray(np.moveaxis(padded[:j], -1, 0))
     starts = window_starts(padded.shape[-1], WIN, stride)
+    steps = default_steps(len(starts)) if steps is None else int(steps)
     windows = np.stack([padded[..., s:s + WIN] for s in starts])
     weights = blend_weights(starts, t, padded.shape[-1], trim)
     w = invert(model, torch.as_tensor(windows).float(), encoder)
@@ -458,6 +467,16 @@ def reconstruct_rep(model, encoder, rep: np.ndarray, steps: int | None = None, s
     if root == "input":
         out[j, :3] = padded[j, :3]
     return out[..., :t], w, starts, seam_frames(weights, starts, t)
+
+
+def encode_window(model, encoder, raw: np.ndarray, steps: int | None = None) -> np.ndarray:
+    """The default import of one rebased 64-frame window raw (E, 4, 64): the encoder's W+, refined
+    as :func:`reconstruct_rep` refines a one-window clip (``steps`` None: :func:`default_steps`).
+    Returns W+ (L, D) float32 whose G(W+) reproduces the window, its own root path included."""
+    if raw.shape[-1] != WIN:
+        raise ValueError(f"encode_window takes a {WIN}-frame window, got {raw.shape[-1]} frames")
+    _, w, _, _ = reconstruct_rep(model, encoder, np.asarray(raw, np.float64), steps=steps, root="model")
+    return w[0].detach().cpu().numpy().astype(np.float32)
 
 
 def _crossfade_windows(outs: np.ndarray, starts: list[int], weights: np.ndarray, frames: int, j: int) -> np.ndarray:

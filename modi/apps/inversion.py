@@ -68,7 +68,7 @@ def optimize_wplus(model, raw, steps: int = 1000, lr: float = 0.1, pos_weight: f
             ramp = min(1.0, (1.0 - t) / 0.25)
             ramp = (0.5 - 0.5 * math.cos(math.pi * ramp)) * min(1.0, (t + 1e-9) / 0.05 + 0.05)
             opt.param_groups[0]["lr"] = lr * ramp if schedule else lr
-            pred = model.G.synthesis(w)
+            pred = model.latent_synthesis(w)
             rec = ((pred - tgt) ** 2 * m).sum(dim=(1, 2, 3)) / (m.sum(dim=(1, 2, 3)) * tgt.shape[1] * tgt.shape[2])
             raw_p = norm.denormalize(pred)
             pos_p = local_positions_cm(raw_p, sk)

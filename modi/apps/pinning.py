@@ -175,7 +175,7 @@ def _descendants_follow(glob: np.ndarray, before: np.ndarray, parents, chain) ->
 def _joints_cm(model, w: torch.Tensor) -> torch.Tensor:
     """W+ (1, L, D) -> generator joints (T, J, 3) in cm (float32, differentiable)."""
     sk = model.skeleton
-    raw = model.normalizer.denormalize(model.G.synthesis(w))
+    raw = model.normalizer.denormalize(model.latent_synthesis(w))
     return representation_to_joints(raw, sk)[0] * (sk.unit_to_metre * 100.0)
 
 

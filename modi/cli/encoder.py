@@ -29,6 +29,7 @@ from modi.errors import ModiError
 
 TASK_MASK = {"complete": "prefix", "inbetween": "inbetween"}
 INVERT_STEPS, INVERT_STRIDE = 1, 32  # shown in --help; the values are modi.apps.clips.RECON_STEPS / RECON_STRIDE
+INVERT_ONE_WINDOW_STEPS = 2  # modi.apps.clips.default_steps(1)
 
 
 def _clean_errors(fn):
@@ -285,7 +286,8 @@ def register(sub) -> None:
              "Adam steps and blended across seams; the input's root trajectory is kept (--root model: the "
              "generator's).")
     p.add_argument("--steps", type=count, default=None,
-                   help=f"Adam steps refining all windows together (0: the encoder alone; default: {INVERT_STEPS})")
+                   help=f"Adam steps refining all windows together (0: the encoder alone; default: "
+                        f"{INVERT_ONE_WINDOW_STEPS} for a clip of up to 64 frames, else {INVERT_STEPS})")
     p.add_argument("--stride", type=int_in(1, 64), default=None,
                    help=f"frames between window starts (default: {INVERT_STRIDE})")
     p.add_argument("--root", choices=["input", "model"], default="input",

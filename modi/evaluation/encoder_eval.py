@@ -12,7 +12,7 @@ import time
 import numpy as np
 import torch
 
-from modi.apps.clips import complete_windows
+from modi.apps.clips import complete_windows, default_steps, encode_window
 from modi.apps.inversion import joint_speed_stats, optimize_wplus, pose_errors, refine_wplus
 from modi.nn.encoder import invert, parse_mask
 
@@ -25,7 +25,8 @@ def eval_encoder(model, encoder, dataset, n: int = 32, steps=(100, 1000), batch:
                  continuity: bool = True, progress: bool = True, official_steps=(100,)) -> dict:
     """Encoder vs optimisation (ours: from w̄ with the projector's lr schedule, ``steps``), the
     official inverse_optim.py setup (from randn, constant lr 0.1, ``official_steps``; keys
-    ``*_opt{s}_official``) and the hybrid encoder + ``refine`` Adam steps on ``n`` test windows
+    ``*_opt{s}_official``), the hybrid encoder + ``refine`` Adam steps, and the default import path
+    (``*_import``: :func:`modi.apps.clips.encode_window`, one window at a time) on ``n`` test windows
     (evenly spaced over the test split)."""
     test = dataset.test if len(dataset.test) else dataset.train
     idx = np.linspace(0, len(test) - 1, min(n, len(test))).round().astype(int)
@@ -52,6 +53,17 @@ def eval_encoder(model, encoder, dataset, n: int = 32, steps=(100, 1000), batch:
         lat.append(time.perf_counter() - t)
     res["ms_latency_encoder_batch1"] = round(1000 * float(np.median(lat)), 2)
     record("encoder", raw)
+    lat = []  # the default import path: each window alone, as a user imports one 64-frame clip
+    outs = []
+    encode_window(model, encoder, gt[0].double().numpy())  # warm-up
+    for x in gt.double().numpy():
+        t = time.perf_counter()
+        w1 = encode_window(model, encoder, x)
+        outs.append(_synth(model, torch.as_tensor(w1)[None], 1))
+        lat.append(time.perf_counter() - t)
+    res["ms_per_clip_import"] = round(1000 * float(np.mean(lat)), 2)
+    res["import_steps"] = default_steps(1)
+    record("import", torch.cat(outs))
     for s in steps:
         t = time.perf_counter()
         w = optimize_wplus(model, gt, steps=s, batch=batch, progress=progress)

@@ -135,10 +135,31 @@ def test_invert_and_eval_clips_commands(tiny, tmp_path, capsys):
     assert res[0]["clips"][0]["err_cm"] == pytest.approx(res[1]["clips"][0]["err_cm"], abs=1e-3)  # same W+
 
 
+def test_one_window_clips_get_the_step_budget(tiny):
+    """A clip of one window is refined for default_steps(1) = 2 steps, a longer one for 1 per window;
+    encode_window is that one-window path and returns the W+ reconstruct_clip used."""
+    model, enc = tiny["model"], tiny["enc"]
+    assert (apps.default_steps(1), apps.default_steps(2), apps.default_steps(9)) == (2, 1, 1)
+    clip = walk(model, 64)
+    rep = apps.to_rep(clip)
+    _, w_default, starts, _ = apps.reconstruct_rep(model, enc, rep, root="model")
+    _, w_two, _, _ = apps.reconstruct_rep(model, enc, rep, steps=2, root="model")
+    _, w_one, _, _ = apps.reconstruct_rep(model, enc, rep, steps=1, root="model")
+    assert starts == [0]
+    torch.testing.assert_close(w_default, w_two)
+    assert not torch.allclose(w_default, w_one)
+    w = apps.encode_window(model, enc, rep)
+    assert w.shape == (model.n_latent, model.latent_dim) and w.dtype == np.float32
+    np.testing.assert_allclose(w, w_two[0].numpy(), atol=1e-6)
+    with pytest.raises(ValueError, match="64-frame window"):
+        apps.encode_window(model, enc, rep[..., :40])
+
+
 def test_help_shows_the_library_defaults():
     from modi.cli import encoder as cli_encoder
 
     assert (cli_encoder.INVERT_STEPS, cli_encoder.INVERT_STRIDE) == (apps.RECON_STEPS, apps.RECON_STRIDE)
+    assert cli_encoder.INVERT_ONE_WINDOW_STEPS == apps.default_steps(1)
 
 
 def test_unseen_real_walk_reconstructs_within_bounds(bandai_dir):

@@ -77,6 +77,7 @@ def test_version_1_state_files_still_load(tmp_path):
 def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
     from modi.io.bvh import read_bvh
     from modi.nn.encoder import invert, load_encoder
+    from modi.apps.clips import encode_window
 
     model = ctl.session.model
     ctl.imports.encoder_path = str(tiny_encoder)
@@ -85,11 +86,12 @@ def test_import_a_bvh_with_the_encoder(ctl, walk, tiny_encoder, tmp_path):
     im = ctl.state.imported
     assert im is not None and im.method == "encoder" and im.window_start == 0 and im.view_mode == "side_by_side"
     assert ctl.imports.clip_info.n_frames == 100 and ctl.imports.clip_info.max_start == 36
-    # the current latent is the window's W+, exactly what the encoder gives for that window
+    # the current latent is the window's W+: the encoder's, refined by the default import steps
     wp = decode_w(ctl.state.latent.w).reshape(model.n_latent, model.latent_dim)
     raw, _, _ = ctl.session.clips.window(model, str(walk), 0)
-    want = invert(model, torch.as_tensor(raw)[None], load_encoder(tiny_encoder, model))[0].numpy()
-    np.testing.assert_array_equal(wp, want)
+    enc = load_encoder(tiny_encoder, model)
+    np.testing.assert_allclose(wp, encode_window(model, enc, raw), atol=1e-6)
+    assert np.abs(wp - invert(model, torch.as_tensor(raw)[None], enc)[0].numpy()).max() > 1e-4
     assert ctl.state.psi == 1.0 and np.array_equal(ctl.motion.w_plus[0], wp)
     # the fit readout: G(W+) against the window
     from modi.apps.inversion import pose_errors

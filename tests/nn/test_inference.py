@@ -84,6 +84,30 @@ def test_model_fast_flag_matches_and_w_plus_edits(shipped):
     close(shipped.synthesize_raw(wplus, batch=2, fast=True), shipped.synthesize_raw(wplus))
 
 
+@pytest.mark.parametrize("kw", [{}, {"scaler": "pool"}, {"arch": "non-skeleton"}])
+@pytest.mark.parametrize("batch", [1, 3])
+def test_latent_gradients_match_training_path(skeleton, kw, batch):
+    """latent_synthesis: the same output and the same gradient w.r.t. W+ as the training path; no
+    gradient reaches the fused weights."""
+    G = small_generator(skeleton, **kw)
+    fast = InferenceGenerator(G)
+    g = torch.Generator().manual_seed(batch)
+    wplus = G.broadcast(G.mapping(torch.randn(batch, G.cfg.latent_dim, generator=g)))
+    wplus = (wplus + 0.3 * torch.randn(wplus.shape, generator=g)).detach()
+    target = torch.randn(G.synthesis(wplus[:1]).shape[1:], generator=g)
+    grads, outs = [], []
+    for fn in (G.synthesis, fast.latent_synthesis):
+        w = wplus.clone().requires_grad_(True)
+        with torch.enable_grad():
+            out = fn(w)
+            ((out - target) ** 2).mean().backward()
+        outs.append(out.detach())
+        grads.append(w.grad)
+    close(outs[1], outs[0])
+    close(grads[1], grads[0])
+    assert not any(t.requires_grad for t in vars(fast).values() if isinstance(t, torch.Tensor))
+
+
 def test_fast_generator_is_cached_and_follows_weight_changes(skeleton):
     G = small_generator(skeleton)
     model = Model(G, skeleton, synthetic_dataset().normalizer, G.mean_latent(64))
