@@ -161,6 +161,8 @@ def data_path(given: str | None, recorded: str | None = None) -> str:
         or str(DEFAULT_DATA)
     if not Path(path).is_file():
         source = "--data" if given else "MODI_DATA" if os.environ.get("MODI_DATA") else "the default dataset"
+        if recorded and not given and not os.environ.get("MODI_DATA"):
+            source += f"; the checkpoint recorded {recorded}, not found from {Path.cwd()}: give --data"
         raise DataError(f"{path}: no such dataset file ({source}); {PREPARE_HINT}")
     return path
 

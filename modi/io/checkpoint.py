@@ -26,6 +26,16 @@ def save_checkpoint(path, tensors: dict[str, torch.Tensor], meta: dict) -> None:
 
 def load_checkpoint(path, device: str | torch.device = "cpu") -> tuple[dict[str, torch.Tensor], dict]:
     """-> (tensors, meta). Raises CheckpointError naming the file for anything unreadable."""
+    meta = read_meta(path)
+    try:
+        tensors = load_file(str(path), device=str(device))
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{path}: not a readable checkpoint (truncated or not safetensors): {exc}") from exc
+    return tensors, meta
+
+
+def read_meta(path) -> dict:
+    """A checkpoint's metadata (its header only; no tensor is read). CheckpointError as load_checkpoint."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
@@ -34,7 +44,6 @@ def load_checkpoint(path, device: str | torch.device = "cpu") -> tuple[dict[str,
 
         with safe_open(str(path), framework="pt") as fh:
             header = fh.metadata() or {}
-        tensors = load_file(str(path), device=str(device))
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
         raise CheckpointError(f"{path}: not a readable checkpoint (truncated or not safetensors): {exc}") from exc
     if header.get("format") != FORMAT:
@@ -47,7 +56,7 @@ def load_checkpoint(path, device: str | torch.device = "cpu") -> tuple[dict[str,
         raise CheckpointError(f"{path}: checkpoint metadata is damaged: {type(exc).__name__}: {exc}") from exc
     if not isinstance(meta, dict):
         raise CheckpointError(f"{path}: checkpoint metadata is damaged: a JSON {type(meta).__name__}, not an object")
-    return tensors, meta
+    return meta
 
 
 def show_value(v, limit: int = 40) -> str:

@@ -183,7 +183,8 @@ class Trainer:
         else:
             self.normalizer = Normalizer.fit(train, ds.skeleton.num_joints) if self.tcfg.mirror else ds.normalizer
         self.data = torch.as_tensor(self.normalizer.normalize(train)).float().to(self.device)
-        self.data_path = "<in-memory>" if isinstance(data_path, Dataset) else str(data_path)
+        # absolute, so that a resume from another folder (a new checkout) finds the same file
+        self.data_path = "<in-memory>" if isinstance(data_path, Dataset) else str(Path(data_path).resolve())
         top = topology_for(self.mcfg, self.skeleton)
         torch.manual_seed(self.tcfg.seed)
         self.G = Generator(self.mcfg, top).to(self.device)

@@ -31,6 +31,30 @@ def test_train_by_name_then_resume_says_what_it_found(tmp_path, monkeypatch, cap
     assert f"resuming {tmp_path / 'runs' / 'tiny'}: iteration 1," in out and "checkpoint saved" in out
 
 
+def test_a_resume_from_another_folder_reads_the_dataset_the_run_recorded(tmp_path, monkeypatch, capsys):
+    """A run started with a relative --data resumes without --data from anywhere (a new checkout):
+    the checkpoint records the dataset's absolute path."""
+    from modi.io.checkpoint import read_meta
+
+    monkeypatch.setenv("MODI_RUNS", str(tmp_path / "runs"))
+    monkeypatch.delenv("MODI_DATA", raising=False)
+    (tmp_path / "checkout").mkdir()
+    data = walk_dataset(tmp_path / "checkout", n_clips=4, n_frames=100, prefix="r")
+    common = ["--out", "tiny", "--device", "cpu", "--quiet", "--batch", "4", "--width", "0.25", "--n-mlp", "2"]
+    monkeypatch.chdir(tmp_path / "checkout")
+    assert main(["train", "--data", Path(data).name, *common, "--iters", "1"]) == 0
+    assert read_meta(tmp_path / "runs" / "tiny" / "checkpoint.safetensors")["data"] == str(Path(data).resolve())
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    capsys.readouterr()
+    assert main(["train", *common, "--iters", "2", "--resume"]) == 0
+    assert "iteration 1," in capsys.readouterr().out
+    Path(data).unlink()  # the recorded file is gone: the error names it and the way out
+    assert main(["train", *common, "--iters", "3", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert f"the checkpoint recorded {Path(data).resolve()}" in err and "--data" in err
+
+
 def test_resuming_a_run_that_is_gone_names_the_runs_there_and_the_way_back(tmp_path, monkeypatch):
     monkeypatch.setenv("MODI_RUNS", str(tmp_path / "runs"))
     (tmp_path / "runs" / "kept").mkdir(parents=True)
