@@ -82,16 +82,25 @@ def heel_off_frame(ankle: np.ndarray, toe: np.ndarray) -> int:
     ankle where the toe pin puts it at frame k against the ankle pin, weighted by n). k = n keeps
     the ankle throughout."""
     n = len(ankle)
-
-    def spread(p, lo, hi):
-        return float(((p[lo:hi] - p[lo:hi].mean(axis=0)) ** 2).sum()) if hi > lo else 0.0
-
-    def handover(k):
-        if k in (0, n):
-            return 0.0
-        ankle_from_toe = toe[k:].mean(axis=0) - (toe[k] - ankle[k])
-        return n * float(((ankle_from_toe - ankle[:k].mean(axis=0)) ** 2).sum())
-    costs = np.array([spread(ankle, 0, k) + spread(toe, k, n) + handover(k) for k in range(n + 1)])
+    ankle = np.asarray(ankle, np.float64) - ankle.mean(axis=0)  # centred: the sums below lose less
+    toe = np.asarray(toe, np.float64) - toe.mean(axis=0)
+    k = np.arange(n + 1)
+    zero = np.zeros((1, 3))
+    s_a = np.concatenate([zero, np.cumsum(ankle, axis=0)])          # (n+1, 3) sum of ankle[:k]
+    q_a = np.concatenate([[0.0], np.cumsum((ankle ** 2).sum(-1))])  # (n+1,) sum of |ankle[:k]|²
+    s_t = np.concatenate([zero, np.cumsum(toe, axis=0)])
+    q_t = np.concatenate([[0.0], np.cumsum((toe ** 2).sum(-1))])
+    head = np.maximum(k, 1)[:, None]
+    tail = np.maximum(n - k, 1)[:, None]
+    spread_ankle = q_a - (s_a ** 2).sum(-1) / head[:, 0]                        # ankle[:k] about its mean
+    spread_toe = (q_t[n] - q_t) - ((s_t[n] - s_t) ** 2).sum(-1) / tail[:, 0]   # toe[k:] about its mean
+    handover = np.zeros(n + 1)
+    if n > 1:
+        mid = k[1:n]
+        ankle_from_toe = (s_t[n] - s_t[mid]) / tail[mid] - (toe[mid] - ankle[mid])
+        handover[1:n] = n * ((ankle_from_toe - s_a[mid] / head[mid]) ** 2).sum(-1)
+    # rounded so that splits equal up to float noise tie, and ties go to the latest split
+    costs = np.round(np.maximum(spread_ankle, 0.0) + np.maximum(spread_toe, 0.0) + handover, 12)
     return n - int(np.argmin(costs[::-1]))  # ties go to the latest split: the ankle stays pinned longest
 
 

@@ -76,7 +76,8 @@ def cmd_eval(args) -> int:
     args.ckpt = [_ckpt(c) for c in args.ckpt or [None]]
     clf = load_classifier(args.classifier)
     ds = load_dataset(data_path(args.data, _recorded_data(args.ckpt[0])))
-    res = evaluate(args.ckpt, ds, clf, n=args.n, seed=args.seed, batch=args.batch, log=log, truncation=args.truncation)
+    res = evaluate(args.ckpt, ds, clf, n=args.n, seed=args.seed, batch=args.batch, log=log, truncation=args.truncation,
+                   clean_feet=args.clean_feet)
     if args.plot:
         plot_histograms(res, clf.labels, args.plot)
         log(f"wrote {args.plot}")
@@ -284,6 +285,8 @@ def register(sub) -> None:
     add_data(p, "dataset (default: the checkpoint's, else $MODI_DATA, else data/bandai.npz)")
     p.add_argument("--n", type=positive_int, default=2000, help="generated motions per checkpoint")
     add_truncation(p)
+    p.add_argument("--clean-feet", action="store_true",
+                   help="measure the generated motions after the IK foot clean-up (as modi generate --clean-feet)")
     add_json(p)
     add_threads(p, default=1)
     adv = p.advanced()

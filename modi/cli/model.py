@@ -179,7 +179,9 @@ def register(sub) -> None:
     p.add_argument("--n", type=int_in(1, MAX_GENERATE), default=16, help="motions to sample")
     add_seed(p, "run seed (the same seed gives the same motions)")
     add_truncation(p)
-    p.add_argument("--clean-feet", action="store_true", help="IK foot clean-up: plant feet while in contact")
+    p.add_argument("--clean-feet", action=argparse.BooleanOptionalAction, default=True,
+                   help="IK foot clean-up: plant feet while in contact (default: on; it leaves FID, precision and "
+                        "recall unchanged, docs/results.md)")
     p.add_argument("--seconds", type=float_in(0.0, 3600.0, lo_open=True), metavar="S",
                    help="make each motion S seconds long: past the generator's 64 frames (2.1 s) it goes on, "
                         "each next 0.8 s predicted from the last frames through the encoder (default: 64 frames)")

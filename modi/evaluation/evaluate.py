@@ -86,14 +86,20 @@ def real_features(dataset, split: str, clf: Classifier) -> FeatureSet:
 
 
 def generated_features(model, clf: Classifier, n: int = 2000, seed: int = 0, batch: int = 64,
-                       truncation: float = 1.0, keep_w: bool = False) -> FeatureSet:
-    """Generate ``n`` motions in batches of ``batch`` and featurise them (predicted contacts)."""
+                       truncation: float = 1.0, keep_w: bool = False, clean_feet: bool = False) -> FeatureSet:
+    """Generate ``n`` motions in batches of ``batch`` and featurise them (predicted contacts);
+    ``clean_feet``: after the IK foot clean-up (:func:`modi.apps.footik.clean_batch`), as
+    ``modi generate --clean-feet`` writes them."""
+    from modi.apps.footik import clean_batch
+
     feats, preds, feet, toes, contacts, ws, roots, accels = [], [], [], [], [], [], [], []
     seeds = seed * SEED_STRIDE + np.arange(n)
     f, toe = list(model.skeleton.feet), list(model.skeleton.toes)
     for i in range(0, n, batch):
         w = model.sample_w(seeds[i:i + batch], truncation)
         mb = model.synthesize(w)
+        if clean_feet:
+            mb = clean_batch(model, mb)
         ft, lg = clf.embed(mb.joints)
         feats.append(ft)
         preds.append(lg.argmax(1))
@@ -126,9 +132,10 @@ def compare(ref: FeatureSet, other: FeatureSet, seed: int = 0, kid_subsets: int 
 
 
 def evaluate(ckpts, dataset, clf: Classifier, n: int = 2000, seed: int = 0, batch: int = 64, log=None,
-             truncation: float = 1.0) -> dict:
+             truncation: float = 1.0, clean_feet: bool = False) -> dict:
     """-> {"real": metrics(test vs train), "generated": {ckpt: metrics}, "timing": {...},
-    "hist": {"train"|"test"|ckpt: predicted-class counts}}. ``truncation``: ψ of the samples."""
+    "hist": {"train"|"test"|ckpt: predicted-class counts}}. ``truncation``: ψ of the samples;
+    ``clean_feet``: measure them after the IK foot clean-up."""
     from modi.model import Model
 
     log = log or (lambda s: None)
@@ -150,10 +157,10 @@ def evaluate(ckpts, dataset, clf: Classifier, n: int = 2000, seed: int = 0, batc
     out["hist"]["test"] = np.bincount(test.pred, minlength=n_cls).tolist()
     for name, model in models.items():
         t2 = time.perf_counter()
-        gen = generated_features(model, clf, n, seed, batch, truncation=truncation)
+        gen = generated_features(model, clf, n, seed, batch, truncation=truncation, clean_feet=clean_feet)
         tg = time.perf_counter() - t2
         res = compare(train, gen, seed)
-        res["truncation"] = truncation
+        res["truncation"], res["clean_feet"] = truncation, clean_feet
         timing[name] = {"generate_s": tg, "metrics_s": time.perf_counter() - t2 - tg}
         log(f"{name}: {n} motions generated + featurised in {tg:.1f} s, metrics in {timing[name]['metrics_s']:.1f} s")
         out["generated"][name] = res

@@ -1,7 +1,7 @@
 import numpy as np
 from synth import walk_bvh
 
-from modi.apps.footik import clean_feet, contact_targets, rotation_between
+from modi.apps.footik import clean_feet, contact_targets, heel_off_frame, rotation_between
 from modi.motion.representation import Clip, bvh_to_clip, clip_fk
 from modi.motion.skeleton import Skeleton
 
@@ -77,3 +77,38 @@ def test_pinned_goal_keeps_heel_off_and_removes_the_slide():
     assert np.ptp(goal[:8], axis=0).max() < 1e-9       # heel part: the ankle is pinned
     assert np.ptp(goal_toe[8:], axis=0).max() < 1e-9   # toe part: the toe is pinned ...
     assert goal[-1, 1] - goal[8, 1] > 5.0               # ... and the heel still lifts
+
+
+def _heel_off_by_search(ankle, toe):
+    """heel_off_frame's definition, split by split."""
+    n = len(ankle)
+
+    def spread(p, lo, hi):
+        return float(((p[lo:hi] - p[lo:hi].mean(axis=0)) ** 2).sum()) if hi > lo else 0.0
+
+    def handover(k):
+        if k in (0, n):
+            return 0.0
+        return n * float((((toe[k:].mean(axis=0) - (toe[k] - ankle[k])) - ankle[:k].mean(axis=0)) ** 2).sum())
+    costs = np.array([spread(ankle, 0, k) + spread(toe, k, n) + handover(k) for k in range(n + 1)])
+    best = costs.min()
+    return max(k for k in range(n + 1) if costs[k] <= best + 1e-12)
+
+
+def test_heel_off_frame_is_the_best_split():
+    rng = np.random.default_rng(0)
+    cases = [(np.zeros((5, 3)), np.zeros((5, 3))), (np.ones((1, 3)), np.ones((1, 3)) * 2)]
+    for n in (2, 3, 8, 20, 40):
+        for _ in range(20):
+            ankle = rng.normal(0, 0.01, (n, 3)) + [0.1, 0.08, 0.0]
+            toe = ankle + [0.0, -0.05, 0.15] + np.cumsum(rng.normal(0, 0.005, (n, 3)), axis=0) * (rng.random() < 0.5)
+            cases.append((ankle, toe))
+    # a rolling stance: the ankle rises and moves after frame 12, the toe stays
+    t = np.arange(24)[:, None]
+    roll_toe = np.tile([0.2, 0.0, 0.3], (24, 1))
+    roll_ankle = np.tile([0.2, 0.08, 0.15], (24, 1)) + np.clip(t - 12, 0, None) * [0.0, 0.01, 0.012]
+    cases.append((roll_ankle, roll_toe))
+    for ankle, toe in cases:
+        assert heel_off_frame(ankle, toe) == _heel_off_by_search(ankle, toe)
+    assert heel_off_frame(np.zeros((5, 3)), np.zeros((5, 3))) == 5  # no difference: the ankle stays pinned
+    assert 10 <= heel_off_frame(roll_ankle, roll_toe) <= 14

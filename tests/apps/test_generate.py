@@ -31,9 +31,20 @@ def test_generate_is_deterministic_and_writes_bvh_npz_png(tiny_ckpt, tmp_path):
     assert data.num_frames == 64 and data.fps == pytest.approx(30.0)
 
 
-def test_clean_feet_option(tiny_ckpt, tmp_path):
-    assert main(["generate", "--ckpt", str(tiny_ckpt), "--n", "2", "--clean-feet", "--out", str(tmp_path)]) == 0
-    assert len(list(tmp_path.glob("*.bvh"))) == 2
+def test_feet_are_cleaned_by_default(tiny_ckpt, tmp_path):
+    """modi generate plants the feet unless --no-clean-feet: its joints are clean_batch of the raw ones."""
+    from modi import clean_batch
+
+    for flag, out in (([], "on"), (["--clean-feet"], "asked"), (["--no-clean-feet"], "off")):
+        assert main(["generate", "--ckpt", str(tiny_ckpt), "--n", "2", *flag, "--out", str(tmp_path / out)]) == 0
+        assert len(list((tmp_path / out).glob("*.bvh"))) == 2
+    on, asked, off = (np.load(tmp_path / d / "motions.npz")["joints"] for d in ("on", "asked", "off"))
+    model = Model.load(tiny_ckpt)
+    raw = model.synthesize(model.sample_w(np.load(tmp_path / "on" / "motions.npz")["seeds"].tolist()))
+    np.testing.assert_allclose(off, raw.joints, atol=1e-6)
+    np.testing.assert_allclose(on, clean_batch(model, raw).joints, atol=1e-6)
+    np.testing.assert_array_equal(on, asked)
+    assert np.abs(on - off).max() > 1e-4
 
 
 def test_export_half_precision_loads(tiny_ckpt, tmp_path):
