@@ -203,7 +203,6 @@ class Controller:
             self.previews.set_map(self.map)
             self._on_map_motion(r.value)
             if r.stage == "final":
-                self.previews.warm()
                 src = "from cache" if r.value.from_cache else "computed"
                 self.note(f"map: {self.map.method} of {len(self.map.w)} latents {src} in {r.seconds:.1f} s")
         elif r.kind == "extend":

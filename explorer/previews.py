@@ -36,7 +36,6 @@ class Previews:
         self._inflight_t = 0.0
         self._version = 0
         self._gen = 0  # +1 whenever the cache is cleared: older results are stale
-        self._warmed = -1  # the _gen whose map had its warm-up request (``warm``)
         self._req_gen: dict[int, int] = {}
         self._w: np.ndarray | None = None
         self.requested_at: dict[int, float] = {}  # map index -> perf_counter() of its request
@@ -83,16 +82,6 @@ class Previews:
         for i in np.atleast_1d(np.asarray(indices, np.int64)).tolist():
             if i not in self._want:
                 self._want.append(int(i))
-
-    def warm(self, index: int = 0) -> None:
-        """Ask for one sample's figure ahead of any hover, once per map: the first request after a
-        start pays the preview lane's one-time costs (429 ms against a median of 81 ms measured),
-        and a hover should not."""
-        if self._warmed == self._gen or self.host.map is None:
-            return
-        self._warmed = self._gen
-        self.want([index])
-        self.request()
 
     def missing(self) -> list[int]:
         """Wanted samples not in the cache, most urgent first (valid map indices only)."""

@@ -206,8 +206,6 @@ def test_crowd_from_selection_shows_exactly_those_w_and_headless_reproduces_it(c
 
 def test_previews_come_from_the_worker_and_stay_in_an_lru(ctl):
     pv = ctl.previews
-    settle(ctl)
-    assert 0 in pv and len(pv) == 1, "the map's arrival warms the preview lane up with sample 0"
     assert pv.get(7) is None
     pv.want([7])
     ctl.update(0.0)  # the request goes out
@@ -227,13 +225,13 @@ def test_previews_come_from_the_worker_and_stay_in_an_lru(ctl):
     ctl.update(0.0)
     settle(ctl)
     assert [i in pv for i in range(10, 16)] == [False, False, True, True, True, True] and 7 not in pv
-    assert len(pv) == 4 and 0 not in pv
+    assert len(pv) == 4
     ctl.request_map(force=True)  # the same map again: the same W, the figures stay
     settle(ctl)
     assert 15 in pv
-    ctl.set_map_params(n=64)  # another map: other W, the figures go; its warm-up figure comes
+    ctl.set_map_params(n=64)  # another map: other W, the figures go
     settle(ctl)
-    assert len(pv) == 1 and 0 in pv and 15 not in pv
+    assert len(pv) == 0
 
 
 # ----------------------------------------------------------------------------------- the window
