@@ -52,6 +52,8 @@ def draw(ui: UI) -> None:
     changed, i = imgui.combo("inversion", IMPORT_METHODS.index(ctl.imports.method), list(IMPORT_METHODS))
     if changed:
         ctl.imports.set_options(method=IMPORT_METHODS[i])
+    tip("encoder: its W+ for the window, refined by two joint steps (modi.encode_window, about 0.25 s); "
+        "optimisation: Adam on W+ from the mean latent; auto: the encoder when one fits the checkpoint")
     if ctl.imports.method != "encoder":
         imgui.same_line()
         imgui.set_next_item_width(ui.font_px * 5)
