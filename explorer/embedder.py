@@ -123,7 +123,7 @@ def serve() -> int:
         req = json.loads(line)
         rid = req.get("id")
         try:
-            xy = embed(np.load(req["in"]), req["method"], int(req.get("seed", 0)), rid)
+            xy = embed(np.load(req["in"], allow_pickle=False), req["method"], int(req.get("seed", 0)), rid)
             tmp = req["out"] + ".partial.npy"
             np.save(tmp, np.asarray(xy, np.float32))
             os.replace(tmp, req["out"])
@@ -141,7 +141,7 @@ def main(argv=None) -> int:
         print("usage: python -m explorer.embedder --serve | IN.npy OUT.npy METHOD SEED", file=sys.stderr)
         return 2
     src, dst, method, seed = args
-    np.save(dst, embed(np.load(src), method, int(seed), rid=0))
+    np.save(dst, embed(np.load(src, allow_pickle=False), method, int(seed), rid=0))
     return 0
 
 

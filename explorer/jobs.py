@@ -300,7 +300,7 @@ class EmbedServer:
                             raise ModiError(f"{method}: {msg['error']}")
                         if msg.get("done"):
                             reader.join(0.1)
-                            return np.load(dst)
+                            return np.load(dst, allow_pickle=False)
                         ctx.progress(0.3 + 0.7 * float(msg.get("p", 0)), msg.get("msg", method))
                 if not self.ready:
                     ctx.progress(0.3, f"{method}: warming up the embedding process "
