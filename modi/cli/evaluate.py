@@ -19,6 +19,7 @@ from modi.cli.options import (
     int_in,
     positive_float,
     positive_int,
+    recorded_dataset,
     set_threads,
 )
 
@@ -26,17 +27,6 @@ from modi.cli.options import (
 def _log(args):
     quiet = getattr(args, "json", False) or getattr(args, "quiet", False)
     return (lambda s: print(s, file=sys.stderr, flush=True)) if not quiet else (lambda s: None)
-
-
-def _recorded_data(ckpt) -> str | None:
-    """The dataset path a training checkpoint recorded, if it can be read."""
-    try:
-        from safetensors import safe_open
-
-        with safe_open(str(ckpt), framework="pt") as fh:
-            return json.loads((fh.metadata() or {}).get("meta", "{}")).get("data")
-    except Exception:  # unreadable checkpoint: Model.load reports it properly
-        return None
 
 
 def _ckpt(path) -> str:
@@ -75,7 +65,7 @@ def cmd_eval(args) -> int:
     t0 = time.perf_counter()
     args.ckpt = [_ckpt(c) for c in args.ckpt or [None]]
     clf = load_classifier(args.classifier)
-    ds = load_dataset(data_path(args.data, _recorded_data(args.ckpt[0])))
+    ds = load_dataset(data_path(args.data, recorded_dataset(args.ckpt[0])))
     res = evaluate(args.ckpt, ds, clf, n=args.n, seed=args.seed, batch=args.batch, log=log, truncation=args.truncation,
                    clean_feet=args.clean_feet)
     if args.plot:
@@ -226,7 +216,7 @@ def cmd_eval_clusters(args) -> int:
     gen = generated_features(model, clf, args.n, args.seed, keep_w=True)
     res = {"generated": cluster_scores(gen.w, {"predicted": gen.pred}, k=args.k, seed=args.seed)}
     if args.encoder:
-        ds = load_dataset(data_path(args.data, _recorded_data(args.ckpt)))
+        ds = load_dataset(data_path(args.data, recorded_dataset(args.ckpt)))
         check_compatible(model.skeleton, ds.skeleton, clf, what=args.ckpt)
         w, why = encoder_invert(args.encoder, model, ds.test)
         if w is None:

@@ -20,25 +20,13 @@ from modi.cli.options import (
     int_in,
     positive_float,
     positive_int,
+    recorded_dataset,
     set_threads,
 )
-from modi.errors import CheckpointError
 from modi.train.runs import describe_resume, run_path
 
 MAX_GENERATE = 10_000
 SHEET_PAGE = 16
-
-
-def run_dataset(run) -> str | None:
-    """The dataset a run's checkpoint recorded (None when there is no readable checkpoint: the
-    resume then says what is wrong)."""
-    from modi.io.checkpoint import read_meta
-
-    try:
-        data = read_meta(run / "checkpoint.safetensors").get("data")
-    except CheckpointError:
-        return None
-    return data if isinstance(data, str) else None
 
 
 def cmd_train(args) -> int:
@@ -56,7 +44,8 @@ def cmd_train(args) -> int:
     given.update({k: getattr(args, k) for k in MODEL_OVERRIDABLE if getattr(args, k) is not None})
     continued = args.resume or args.init_gen
     out = run_path(args.out)
-    trainer = Trainer(data_path(args.data, run_dataset(out) if args.resume else None), out, mcfg, tcfg, resume=args.resume, progress=not args.quiet,
+    recorded = recorded_dataset(out / "checkpoint.safetensors") if args.resume else None
+    trainer = Trainer(data_path(args.data, recorded), out, mcfg, tcfg, resume=args.resume, progress=not args.quiet,
                       overrides=given if continued else None, init_gen=args.init_gen, d_warmup=args.d_warmup)
     if trainer.dist.main and args.resume:
         print(describe_resume(out, trainer.resumed_meta))

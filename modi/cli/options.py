@@ -154,6 +154,19 @@ def add_quiet(p) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
+def recorded_dataset(ckpt) -> str | None:
+    """The dataset path a training checkpoint recorded; None when the file or its metadata cannot be
+    read (whoever loads the checkpoint next reports that properly)."""
+    from modi.errors import CheckpointError
+    from modi.io.checkpoint import read_meta
+
+    try:
+        data = read_meta(ckpt).get("data")
+    except CheckpointError:
+        return None
+    return data if isinstance(data, str) else None
+
+
 def data_path(given: str | None, recorded: str | None = None) -> str:
     """--data, else $MODI_DATA, else the dataset a checkpoint recorded (when it still exists), else
     data/bandai.npz; DataError saying how to make it when the file is missing."""
