@@ -36,3 +36,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def run() -> None:
+    """The ``modi`` program (its console script, and ``python -m modi.cli`` under torchrun): main,
+    then the exit, which a torchrun rank takes through ``leave_process``."""
+    code = main()
+    ranks = sys.modules.get("modi.train.distributed")  # loaded only by the training commands
+    if ranks is not None:
+        ranks.leave_process(code)
+    sys.exit(code)

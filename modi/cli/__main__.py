@@ -1,6 +1,4 @@
 """``python -m modi.cli`` (what ``torchrun ... -m modi.cli train`` runs)."""
-import sys
+from modi.cli import run
 
-from modi.cli import main
-
-sys.exit(main())
+run()

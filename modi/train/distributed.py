@@ -4,10 +4,15 @@ the double-backward passes of the lazy R1 and path-length regularisers), as Styl
 Every rank draws the same global batch (the same seed, the same RNG stream) and trains its shard
 (``shard``), so a run equals one process training the whole batch, and a checkpoint's RNG state
 (rank 0's) is every rank's. A collective that fails (a rank died, or did not answer within
-``$MODI_DIST_TIMEOUT`` seconds) raises ``RanksLost``."""
+``$MODI_DIST_TIMEOUT`` seconds) raises ``RanksLost``.
+
+A rank ends through ``leave_process``: Python's own teardown would run while gloo's worker threads
+still release the last collective's tensors, which needs the GIL, and abort the rank in a few runs
+out of a hundred ("terminate called without an active exception", SIGABRT)."""
 from __future__ import annotations
 
 import os
+import sys
 from datetime import timedelta
 
 import torch
@@ -16,6 +21,9 @@ from modi.errors import ModiError
 
 TIMEOUT_ENV = "MODI_DIST_TIMEOUT"
 DEFAULT_TIMEOUT_S = 600.0  # longer than rank 0 ever spends writing a checkpoint and samples
+
+
+_joined = False  # this process joined a process group (a torchrun rank)
 
 
 class RanksLost(ModiError):
@@ -37,6 +45,8 @@ class Distributed:
         if self.world > 1 and not torch.distributed.is_initialized():
             backend = "nccl" if device.type == "cuda" else "gloo"
             torch.distributed.init_process_group(backend, timeout=timedelta(seconds=self.timeout))
+            global _joined
+            _joined = True
 
     @property
     def main(self) -> bool:
@@ -123,3 +133,16 @@ class Distributed:
     def any(self, flag: bool) -> bool:
         """Whether any rank raised ``flag`` (every rank then stops at the same iteration)."""
         return self.agree(flag)[0] > 0
+
+
+def leave_process(code: int) -> int:
+    """A process's last act (``modi.cli.run`` calls it). A torchrun rank takes its process group down, flushes its
+    output and exits with ``code`` at once, skipping the interpreter teardown that races gloo's
+    threads; any other process gets ``code`` back."""
+    if not _joined:
+        return code
+    if torch.distributed.is_initialized():
+        torch.distributed.destroy_process_group()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -310,7 +310,7 @@ if __name__ == "__main__":
     for args in commands:
         _record_writes(record / f"writes_{rank}.txt", os.path.abspath(args[args.index("--out") + 1]))
     from modi.cli import main
+    from modi.train.distributed import leave_process
 
-    for args in commands:
-        if main(args):
-            sys.exit(1)
+    code = next((1 for args in commands if main(args)), 0)
+    sys.exit(leave_process(code))  # a rank leaves as modi.cli.run does
