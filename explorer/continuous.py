@@ -37,6 +37,7 @@ class ContinuousPlayback:
         self.root_xz: np.ndarray | None = None  # (B, 2) summed root velocity of the known frames
         self.anchor: np.ndarray | None = None   # (B, L, D) the W+ each character started from
         self.target_speed = None                # (B,) joint speed to hold, from the first continuation
+        self.feet: np.ndarray | None = None     # (B, 2, S) foot planting's state at frame ``known``
         self.known = 0
         self.pending = False
         self.failed = ""                        # why the stream stopped (shown once)
@@ -67,6 +68,7 @@ class ContinuousPlayback:
         self.raw = np.asarray(motion.batch.raw, np.float64)[..., :MotionStream.KEPT]
         self.anchor = np.asarray(motion.w_plus, np.float32)
         self.target_speed = None  # the first continuation measures it on the window
+        self.feet = motion.feet   # clean feet: the window was planted up to frame KEPT
         self.root_xz = self.raw[:, j, :, :][:, [0, 2]].sum(-1)
         self.known = MotionStream.KEPT
         motion.endless = True
@@ -86,7 +88,7 @@ class ContinuousPlayback:
             return
         tail = self.raw[..., -MotionStream.CONTEXT:].astype(np.float32)
         ctl.worker.submit_request(ExtendRequest(self.spec, self.known, tail, self.root_xz.astype(np.float64),
-                                                self.anchor, self.target_speed))
+                                                self.anchor, self.target_speed, self.feet))
         self.pending = True
 
     def on_result(self, r) -> None:
@@ -112,6 +114,7 @@ class ContinuousPlayback:
         self.known = self.raw.shape[-1]
         if self.target_speed is None:
             self.target_speed = res.target_speed
+        self.feet = res.feet
         self.seconds.append(res.seconds)
 
     def hold_frame(self, f: float, dt: float = 0.0) -> float:

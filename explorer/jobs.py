@@ -399,8 +399,13 @@ class Session:
         joints = np.asarray(batch.joints, np.float32).copy()
         joints[..., 0] += np.asarray(req.root_xz, np.float32)[:, None, None, 0] * model.skeleton.unit_to_metre
         joints[..., 2] += np.asarray(req.root_xz, np.float32)[:, None, None, 1] * model.skeleton.unit_to_metre
-        return ExtendResult(req.spec, int(req.start), new.astype(np.float32), joints,
-                            np.asarray(batch.contacts, np.float32), stream.target_speed, time.perf_counter() - t0)
+        contacts, feet = np.asarray(batch.contacts, np.float32), None
+        if req.feet is not None:  # clean feet: the planting goes on from where the shown frames left it
+            from modi import plant_feet
+
+            joints, feet = plant_feet(joints, contacts, model.skeleton, state=req.feet)
+        return ExtendResult(req.spec, int(req.start), new.astype(np.float32), joints, contacts,
+                            stream.target_speed, time.perf_counter() - t0, feet)
 
     def pin(self, req: PinRequest, ctx) -> PinJobResult:
         """Direct manipulation: refit the shown W+ to the joint pins (explorer.pin_jobs.run_pin); a
@@ -562,7 +567,7 @@ class Session:
         return MapData(w, seeds, coords, labels, method, k, space)
 
     def export_bvh(self, req: ExportRequest, ctx) -> str:
-        from modi import write_bvh
+        from modi import clean_feet, clip_to_bvh, write_bvh
 
         model = self.require_model()
         batch = req.batch if req.batch is not None else getattr(self.last_motion, "batch", None)
@@ -577,7 +582,10 @@ class Session:
         if path.suffix.lower() != ".bvh":
             raise ModiError(f"{path}: BVH export needs a .bvh file name")
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_bvh(path, model.to_bvh(batch, i))
+        clip = model.clip(batch, i)
+        if req.clean_feet:
+            clip = clean_feet(clip, model.skeleton)
+        write_bvh(path, clip_to_bvh(clip, model.skeleton))
         return str(path)
 
     def close(self) -> None:

@@ -318,13 +318,18 @@ def compute_motion(model, spec: dict, batch_size: int = 32, progress=None, direc
         from modi import MotionBatch
         batch = MotionBatch(*[np.concatenate([getattr(b, f) for b in batches])
                               for f in ("raw", "quats", "root", "contacts", "joints")])
-    if spec.get("clean_feet"):
+    from .pin_jobs import spec_pins
+
+    feet = None  # clean feet: a pinned motion gets modi's clean-up before its pins, others are planted
+    if spec.get("clean_feet") and spec_pins(spec):
         from modi import clean_batch
 
         batch = clean_batch(model, batch)
     batch = _pinned(model, spec, batch)
     joints = np.asarray(batch.joints, np.float32)
     contacts = np.asarray(batch.contacts, np.float32)
+    if spec.get("clean_feet") and not spec_pins(spec):
+        joints, feet = planted(model, joints, contacts)
     scores = {}
     if score_attrs:
         from .edits import live_scores, roles_for
@@ -334,7 +339,7 @@ def compute_motion(model, spec: dict, batch_size: int = 32, progress=None, direc
             scores = live_scores(score_attrs, joints[0], contacts[0], jr)
     res = MotionResult(spec=spec, joints=joints, contacts=contacts, positions=positions,
                        offsets=offsets, roles=roles, w_plus=w_plus, main_w=main, batch=batch,
-                       seconds=time.perf_counter() - t0, notes=notes, scores=scores)
+                       seconds=time.perf_counter() - t0, notes=notes, scores=scores, feet=feet)
     orig = spec.get("original")
     if orig and original is not None:
         try:
@@ -345,6 +350,20 @@ def compute_motion(model, spec: dict, batch_size: int = 32, progress=None, direc
             add_original(res, oj, oc, orig["mode"])
     res.seconds = time.perf_counter() - t0
     return res
+
+
+def planted(model, joints: np.ndarray, contacts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Generated windows' joints (B, 64, J, 3) with the feet planted frame by frame
+    (modi.apps.footplant), and the planting's state at frame MotionStream.KEPT, where endless
+    playback continues the window: its continuations pick the feet up from there, so no pin jumps
+    at a hand-over."""
+    from modi import MotionStream
+    from modi import plant_feet
+
+    kept = min(MotionStream.KEPT, joints.shape[1])
+    head, feet = plant_feet(joints[:, :kept], contacts[:, :kept], model.skeleton)
+    tail, _ = plant_feet(joints[:, kept:], contacts[:, kept:], model.skeleton, state=feet)
+    return np.concatenate([head, tail], axis=1), feet
 
 
 def _pinned(model, spec: dict, batch):

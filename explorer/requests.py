@@ -76,6 +76,7 @@ class ExportRequest:
     index: int = 0  # the character
     batch: MotionBatch | None = None  # None: the last motion the worker made
     raw: np.ndarray | None = field(default=None, repr=False)  # (B, E, 4, T): a continued motion, exported whole
+    clean_feet: bool = False  # the BVH gets modi's foot clean-up (pins at each contact run's mean)
 
 
 @dataclass(frozen=True)
@@ -100,7 +101,8 @@ class ExtendRequest:
     representation up to frame ``start`` (exclusive), ``root_xz`` (B, 2) the summed root velocity
     before ``start`` (BVH units: where the trajectory has got to), ``anchor`` (B, L, D) the W+ each
     character started from, ``target_speed`` (B,) the joint speed to hold (None: the first request
-    measures it on ``tail`` and hands it back)."""
+    measures it on ``tail`` and hands it back), ``feet`` (B, 2, S) where the foot planting of the
+    frames before ``start`` left off (None: the feet are shown as generated)."""
 
     kind: ClassVar[str] = "extend"
     spec: dict
@@ -109,6 +111,7 @@ class ExtendRequest:
     root_xz: np.ndarray = field(repr=False)
     anchor: np.ndarray = field(repr=False)
     target_speed: np.ndarray | None = field(default=None, repr=False)
+    feet: np.ndarray | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -204,6 +207,7 @@ class MotionResult:
     version: int = 0
     scores: dict = field(default_factory=dict)  # attribute -> live score of the main character
     endless: bool = False  # continuous playback extends it (explorer.continuous); frames never wrap
+    feet: np.ndarray | None = None  # (B, 2, S) foot planting's state at frame MotionStream.KEPT (clean feet on)
 
     @property
     def n_frames(self) -> int:
@@ -213,7 +217,8 @@ class MotionResult:
 @dataclass
 class ExtendResult:
     """Frames [start, start + n) of the motion ``spec``: raw (B, E, 4, n), joints (B, n, J, 3)
-    metres on the trajectory so far, contacts (B, n, 2)."""
+    metres on the trajectory so far, contacts (B, n, 2), ``feet`` the foot planting's state after
+    them (None when the request had none)."""
 
     spec: dict
     start: int
@@ -222,6 +227,7 @@ class ExtendResult:
     contacts: np.ndarray = field(repr=False)
     target_speed: np.ndarray = field(repr=False)
     seconds: float = 0.0
+    feet: np.ndarray | None = field(default=None, repr=False)
 
 
 @dataclass

@@ -113,7 +113,7 @@ class Playback:
 @dataclass
 class Style:
     shape: str = "stick"
-    clean_feet: bool = False
+    clean_feet: bool = True  # feet planted while their contact is on (modi.apps.footplant)
     show_trail: bool = True
     show_contacts: bool = True
     show_ghosts: bool = True  # interpolation view: A and B as ghosts beside the blend

@@ -43,6 +43,7 @@ _EXPORTS = {
     "load_dataset": "modi.data.dataset", "prepare_dataset": "modi.data.dataset",
     # applications
     "generate": "modi.apps.generate", "clean_batch": "modi.apps.footik",
+    "clean_feet": "modi.apps.footik", "plant_feet": "modi.apps.footplant",
     "MotionStream": "modi.apps.endless", "seam_jumps": "modi.apps.endless",
     "optimize_wplus": "modi.apps.inversion", "pose_errors": "modi.apps.inversion",
     "frame_errors_cm": "modi.apps.inversion",

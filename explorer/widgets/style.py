@@ -21,7 +21,9 @@ def draw(ui: UI) -> None:
         if changed:
             ctl.set_style(**{name: v})
     changed, v = imgui.checkbox("clean feet (IK)", s.clean_feet)
-    tip("Plant the feet while their contact label is on (modi.apps.footik).")
+    tip("Plant each foot while its contact label is on: the ankle where it lands, the toe once the "
+        "heel lifts, frame by frame so endless motion keeps its pins across hand-overs "
+        "(modi.apps.footplant). A BVH export gets modi's clean-up (modi.apps.footik).")
     if changed:
         ctl.set_style(clean_feet=v)
     if ui.pending_scale is None:

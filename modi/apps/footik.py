@@ -123,12 +123,10 @@ def pinned_ankle_goal(ankle: np.ndarray, toe: np.ndarray, contact: np.ndarray, b
     return ankle + shift / np.maximum(w_a + w_t, 1.0)[:, None]
 
 
-def two_bone_ik(glob_rot: np.ndarray, pos: np.ndarray, chain: tuple[int, int, int], target: np.ndarray) -> None:
-    """Rotate hip and knee (global rotations, in place) so the ankle reaches ``target`` (T, 3).
-
-    glob_rot (T, J, 3, 3), pos (T, J, 3); chain = (hip, knee, ankle) joint indices.
-    """
-    a, b, c = (pos[:, j] for j in chain)
+def two_bone_positions(a: np.ndarray, b: np.ndarray, c: np.ndarray, target: np.ndarray):
+    """Where knee and ankle go when the ankle of the chain hip a, knee b, ankle c (..., 3) reaches
+    ``target`` (..., 3): bone lengths kept, the knee bending in the plane it bent in (the target
+    clamped to the reachable shell). Returns (knee, ankle) (..., 3)."""
     l1 = np.linalg.norm(b - a, axis=-1)
     l2 = np.linalg.norm(c - b, axis=-1)
     to_t = target - a
@@ -141,8 +139,16 @@ def two_bone_ik(glob_rot: np.ndarray, pos: np.ndarray, chain: tuple[int, int, in
     v = _unit(bend)
     x = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
     h = np.sqrt(np.maximum(l1 ** 2 - x ** 2, 0.0))
-    knee = a + x[:, None] * u + h[:, None] * v
-    ankle = a + d[:, None] * u
+    return a + x[..., None] * u + h[..., None] * v, a + d[..., None] * u
+
+
+def two_bone_ik(glob_rot: np.ndarray, pos: np.ndarray, chain: tuple[int, int, int], target: np.ndarray) -> None:
+    """Rotate hip and knee (global rotations, in place) so the ankle reaches ``target`` (T, 3).
+
+    glob_rot (T, J, 3, 3), pos (T, J, 3); chain = (hip, knee, ankle) joint indices.
+    """
+    a, b, c = (pos[:, j] for j in chain)
+    knee, ankle = two_bone_positions(a, b, c, target)
     r_hip = rotation_between(b - a, knee - a)
     r_knee = rotation_between(np.einsum("tij,tj->ti", r_hip, c - b), ankle - knee)
     hip, kn, _ = chain

@@ -84,3 +84,62 @@ def endless_bench(model, encoder, dataset, n: int = 100, windows: int = 10, long
         "long_stream_s_per_walker": round(t_long / max(len(travel), 1), 2),
         "step_b16_s": round(step16, 3), "step_frames": STEP, "playback_s_per_step": round(STEP / FPS, 3),
     }
+
+
+def _leg_joints(skeleton) -> list[int]:
+    par = skeleton.parents
+    return sorted({j for f in skeleton.feet for j in range(len(par)) if j == f or par[f] == j or par[j] == f})
+
+
+def _feet_measures(skeleton, joints_cm: np.ndarray, contacts: np.ndarray, seams: list[int], p99: float) -> dict:
+    """Leg jumps and contact skate of joints (B, T, J, 3) cm with contacts (B, T, 2)."""
+    v = np.diff(joints_cm, axis=1)
+    jump = np.linalg.norm(np.diff(v, axis=1), axis=-1)  # (B, T-2, J): v(t) -> v(t+1)
+    legs = jump[:, :, _leg_joints(skeleton)].max(-1)
+    at_seams = np.stack([jump[:, s - 2:s].max(axis=(1, 2)) for s in seams], 1)
+    skate = []
+    for side, (foot, toe) in enumerate(zip(skeleton.feet, skeleton.toes)):
+        both = (contacts[:, 1:, side] > 0.5) & (contacts[:, :-1, side] > 0.5)
+        planted_point = np.minimum(np.linalg.norm(v[:, :, foot], axis=-1), np.linalg.norm(v[:, :, toe], axis=-1))
+        skate.append(planted_point[both] * FPS)
+    skate = np.concatenate(skate)
+    return {"seams": int(at_seams.size), "seams_above_p99": int((at_seams > p99).sum()),
+            "leg_frames_above_p99": round(float((legs > p99).mean()), 5),
+            "contact_skate_cm_s_mean": round(float(skate.mean()), 3) if skate.size else None,
+            "contact_skate_cm_s_p90": round(float(np.percentile(skate, 90)), 3) if skate.size else None}
+
+
+def feet_in_streams(model, encoder, p99: float, n: int = 100, windows: int = 10, batch: int = 50, seed: int = 0) -> dict:
+    """Endless streams of ``n`` seeds, ``windows`` continuations each, with the feet as generated,
+    planted frame by frame as the explorer shows them (``modi.apps.footplant``: the window's first
+    KEPT frames, then one continuation at a time, the state handed over) and cleaned offline
+    whole (``modi.apps.footik``, what ``modi generate`` does): hand-overs and leg frames whose
+    joint-velocity jump is above ``p99`` (the data's 99th percentile, :func:`data_jump_p99`), and
+    the planted point's speed over steps in contact."""
+    from modi.apps.footik import clean_batch
+    from modi.apps.footplant import plant_feet
+
+    sk, seeds = model.skeleton, list(range(seed, seed + n))
+    found = {"generated": [], "planted": [], "offline": []}
+    seams = []
+    for i in range(0, n, batch):
+        stream = MotionStream.from_w(model, encoder, model.sample_w(seeds[i:i + batch]))
+        stream.extend_to(KEPT + STEP * windows)
+        whole = model.decode(stream.raw)
+        joints, contacts = np.asarray(whole.joints, np.float64) * 100, np.asarray(whole.contacts, np.float64)
+        parts, state = [], None
+        for a in [0, *stream.seams]:
+            b = a + (KEPT if a == 0 else STEP)
+            part, state = plant_feet(joints[:, a:b], contacts[:, a:b], sk, state=state)
+            parts.append(part)
+        offline = clean_batch(model, whole)
+        found["generated"].append((joints, contacts))
+        found["planted"].append((np.concatenate(parts, axis=1), contacts))
+        found["offline"].append((np.asarray(offline.joints, np.float64) * 100, contacts))
+        seams = stream.seams
+    out = {"n_seeds": n, "windows": windows, "data_jump_cm_p99": round(p99, 3)}
+    for name, chunks in found.items():
+        j = np.concatenate([c[0] for c in chunks])
+        c = np.concatenate([c[1] for c in chunks])
+        out[name] = _feet_measures(sk, j, c, seams, p99)
+    return out

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -90,3 +92,20 @@ def test_generate_seconds_writes_long_bvh(tiny, tmp_path, capsys):
     assert step[KEPT - 1:].max() < 4 * step[:KEPT - 1].max() + 1e-3  # the trajectory carries on, no jump
     assert main(["generate", "--ckpt", str(ckpt), "--seconds", "0", "--out", str(tmp_path / "x")]) == 2
     assert "--seconds" in capsys.readouterr().err
+
+
+def test_feet_in_streams_compares_generated_planted_and_offline_feet():
+    """modi.evaluation.endless_eval.feet_in_streams on the shipped model: the three variants are
+    measured over the same hand-overs, and planting cuts the skate of the feet in contact."""
+    from modi import load_model
+    from modi.evaluation.endless_eval import feet_in_streams
+    from modi.nn.encoder import load_encoder
+
+    torch.set_num_threads(1)
+    model = load_model()
+    encoder = load_encoder(Path(__file__).parents[2] / "assets" / "encoder.safetensors", model)
+    out = feet_in_streams(model, encoder, p99=7.0, n=6, windows=3, batch=3)
+    assert {"generated", "planted", "offline"} <= out.keys()
+    assert all(out[k]["seams"] == 6 * 3 for k in ("generated", "planted", "offline"))
+    assert out["planted"]["contact_skate_cm_s_mean"] < 0.5 * out["generated"]["contact_skate_cm_s_mean"]
+    assert out["offline"]["contact_skate_cm_s_mean"] < 0.5 * out["generated"]["contact_skate_cm_s_mean"]

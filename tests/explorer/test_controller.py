@@ -219,6 +219,8 @@ def test_playback_is_time_based_and_loops(ctl):
 
 def test_continuous_playback_goes_on_past_the_window(ctl, tiny_encoder, monkeypatch, tmp_path):
     monkeypatch.setenv("MODI_ENCODER", str(tiny_encoder))
+    ctl.set_style(clean_feet=False)  # the motion as generated (the planted one: the next test)
+    settle(ctl)
     p = ctl.state.playback
     assert p.continuous and ctl.motion.endless and ctl.n_frames == 64
     first = ctl.motion.joints.copy()
@@ -245,6 +247,36 @@ def test_continuous_playback_goes_on_past_the_window(ctl, tiny_encoder, monkeypa
     ctl.set_continuous(False)
     settle(ctl)
     assert ctl.n_frames == 64 and not ctl.motion.endless and p.frame <= 63
+
+
+def test_clean_feet_plant_the_endless_stream_as_if_it_were_one_clip(ctl, tiny_encoder, monkeypatch, tmp_path):
+    """On by default: the window and each continuation are planted as they arrive, with the
+    planting's state handed over, so what is shown equals the whole stream planted at once (a pin
+    never jumps at a hand-over)."""
+    from modi import Model
+    from modi.apps.footplant import plant_feet
+
+    monkeypatch.setenv("MODI_ENCODER", str(tiny_encoder))
+    assert ctl.state.style.clean_feet and ctl.motion.endless
+    for _ in range(40):
+        ctl.update(0.1)
+        settle(ctl)
+    model = Model.load(ctl.model_info.path)
+    whole = model.decode(ctl.stream.raw)
+    on = whole.contacts > 0.5
+    assert on.any() and (~on).any(), "the tiny generator's feet both touch and leave the ground"
+    planted, _ = plant_feet(whole.joints, whole.contacts, model.skeleton)
+    assert np.abs(planted - whole.joints).max() > 1e-3  # the planting moved feet
+    np.testing.assert_allclose(ctl.motion.joints, planted, atol=2e-4)
+    from modi.io.bvh import read_bvh
+
+    out = tmp_path / "planted.bvh"
+    ctl.files.export_bvh(out)  # the whole stream, its feet cleaned by modi.apps.footik
+    settle(ctl)
+    assert read_bvh(out).num_frames == ctl.n_frames and not ctl.errors
+    ctl.set_style(clean_feet=False)
+    settle(ctl)
+    np.testing.assert_allclose(ctl.motion.joints[:, :56], whole.joints[:, :56], atol=2e-4)
 
 
 def test_continuous_playback_without_an_encoder_loops_with_a_note(ctl, tmp_path, monkeypatch):
