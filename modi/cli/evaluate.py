@@ -272,7 +272,7 @@ def register(sub) -> None:
                        description="Compare generated motions with the real test windows in the classifier's "
                                    "feature space; several --ckpt give one table.")
     add_ckpt(p, many=True)
-    add_data(p, "dataset (default: the checkpoint's, else $MODI_DATA, else data/bandai.npz)")
+    add_data(p, "dataset", recorded="the first checkpoint")
     p.add_argument("--n", type=positive_int, default=2000, help="generated motions per checkpoint")
     add_truncation(p)
     p.add_argument("--clean-feet", action="store_true",
@@ -331,7 +331,7 @@ def register(sub) -> None:
     add_json(p)
     add_threads(p, default=1)
     adv = p.advanced()
-    add_data(adv, "dataset for --encoder (default: the checkpoint's, else $MODI_DATA, else data/bandai.npz)")
+    add_data(adv, "dataset for --encoder", recorded="the checkpoint")
     _classifier(adv)
     add_seed(adv)
     p.set_defaults(func=cmd_eval_clusters)

@@ -116,7 +116,7 @@ def register(sub) -> None:
                        description="Train MoDi on a prepared dataset. The run folder holds checkpoint.safetensors "
                                    "(exact resume), log.jsonl, losses.png and samples/. Under torchrun every rank "
                                    "trains a shard of each batch and rank 0 writes.")
-    add_data(p)
+    add_data(p, recorded="the run (with --resume)")
     p.add_argument("--out", required=True, metavar="RUN",
                    help="run folder; a bare name is a run in $MODI_RUNS (default ~/.cache/modi/runs)")
     p.add_argument("--resume", action="store_true", help="continue exactly from RUN/checkpoint.safetensors")

@@ -111,9 +111,11 @@ def add_encoder(p, default_text: str = "beside --ckpt, $MODI_ENCODER, else the s
     p.add_argument("--encoder", default=None, metavar="ENC", help=f"encoder checkpoint (default: {default_text})")
 
 
-def add_data(p, what: str = "prepared dataset file") -> None:
+def add_data(p, what: str = "prepared dataset file", recorded: str = "") -> None:
+    """--data; ``recorded`` names what records a dataset (as :func:`data_path` reads it)."""
+    then = f"the dataset {recorded} recorded, else " if recorded else ""
     p.add_argument("--data", default=None, metavar="NPZ",
-                   help=f"{what} (default: $MODI_DATA, else {DEFAULT_DATA})")
+                   help=f"{what} (default: $MODI_DATA, else {then}{DEFAULT_DATA})")
 
 
 def add_threads(p, default: int | None = None) -> None:

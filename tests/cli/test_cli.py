@@ -40,6 +40,14 @@ def test_every_option_of_every_subcommand_has_help():
     assert not missing
 
 
+def test_no_option_states_its_default_twice():
+    """An option's help as printed says "(default ..." at most once (modi eval --data said it twice,
+    the two disagreeing on the order)."""
+    twice = [f"{name} {a.option_strings[0]}: {text}" for name, p in SUBS.items() for a in options(p)
+             if (text := p._get_formatter()._expand_help(a)).count("(default") > 1]
+    assert not twice
+
+
 def test_no_numeric_option_is_left_unchecked():
     raw = [f"{name} {a.option_strings[0]}" for name, p in SUBS.items() for a in options(p) if a.type in (int, float)]
     assert not raw
