@@ -100,7 +100,12 @@ class App:
         self.frame_times: list[float] = []
         self.idle_wait = True  # sleep while nothing changes (test scripts turn this off)
         self._quiet = 0
-        self.pace = 40.0  # fps floor kept while the worker generates (0: never yield)
+        # While the model makes a motion, the window holds this frame rate and sleeps the rest of
+        # each frame. A model thread in this process needs the GIL (40 fps halved the
+        # click-to-motion time on a loaded 2-core machine). A child process only needs a core:
+        # at 55 fps a ψ drag on 2 cores still shows about ten new motions a second; uncapped
+        # (60-70 fps) it showed three to four (docs/results.md, window frame times).
+        self.pace = 40.0 if in_process else 55.0
         self.hooks = []  # callables(app) run after input polling, before imgui.new_frame
         self.shot_path = None
         self.last_labels = []
@@ -188,8 +193,7 @@ class App:
                 self.ctl.error(f"could not save the screenshot: {exc}")
         glfw.swap_buffers(self.window)
         if self.pace and (self.worker.busy("motion") or self.worker.busy("pin")):
-            # leave the CPU (and the GIL) to the generator while a motion is being made, down
-            # to pace_fps; on a loaded 2-core machine this halves the click-to-motion time
+            # leave the GIL to the generator's thread while a motion is being made (self.pace)
             time.sleep(max(0.0, 1.0 / self.pace - (time.perf_counter() - now)))
         io = imgui.get_io()
         moving = (self.ctl.state.playback.playing or self.ctl.state.interp.pingpong or self.ctl.busy
