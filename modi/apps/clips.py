@@ -21,7 +21,6 @@ is kept (``_candidates``).
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,13 +33,11 @@ from modi.nn.encoder import invert, parse_mask
 
 WIN, STRIDE, SEAM = 64, 32, 16
 # whole-clip reconstruction (docs/results.md, "Whole-clip reconstruction of unseen clips")
-RECON_STRIDE, RECON_STEPS, RECON_LR, RECON_MIN_ERROR, RECON_REF_ERROR, RECON_TRIM = 32, 1, 0.03, 0.0, 5.0, 4
-# the default refinement: RECON_STEP_BUDGET window-steps, at least RECON_STEPS steps (a 64-frame
-# import, one window, gets 2 steps: 1.87 -> 1.60 cm on eval-encoder's 16 windows, ~0.25 s)
-RECON_STEP_BUDGET = 2
-# a clip of several windows: joint steps until RECON_FIT_S_PER_10S seconds of fitting per 10 s of
-# motion are spent (at least RECON_STEPS, at most RECON_MAX_STEPS), so a faster CPU refines more
-RECON_FIT_S_PER_10S, RECON_MAX_STEPS = 0.7, 8
+RECON_STRIDE, RECON_LR, RECON_MIN_ERROR, RECON_REF_ERROR, RECON_TRIM = 32, 0.03, 0.0, 5.0, 4
+# the default refinement: a 64-frame import (one window) gets RECON_ONE_WINDOW_STEPS (1.87 -> 1.60 cm
+# on eval-encoder's 16 windows, ~0.25 s), a longer clip RECON_CLIP_STEPS joint steps (13 unseen
+# clips: 3.99 cm with 1, 2.97 cm with 6, at 0.68 s per 10 s of motion on one AVX-512 core)
+RECON_ONE_WINDOW_STEPS, RECON_CLIP_STEPS = 2, 6
 EDGE = 8  # a generated window's last frames drift towards one shared pose (the convolutions' zero
 #           padding); prediction keeps them out of its output
 
@@ -364,7 +361,7 @@ def window_errors_cm(outs: np.ndarray, quats: np.ndarray, starts: list[int], ske
 def fit_clip_wplus(model, windows: np.ndarray, starts: list[int], quats: np.ndarray, weights: np.ndarray,
                    init: torch.Tensor, steps: int, lr: float = 0.03, pos_weight: float = 0.1,
                    active: np.ndarray | None = None, fixed: np.ndarray | None = None,
-                   ref_error: float = 0.0, budget_s: float | None = None) -> torch.Tensor:
+                   ref_error: float = 0.0) -> torch.Tensor:
     """Adam on the W+ (N, L, D) of a clip's windows (N, E, 4, 64) at once, the loss taken on the
     cross-faded clip: ``pos_weight`` x MSE of its root-relative FK joints (cm²) against the input's
     rotations ``quats`` (T, J, 4) on the frames ``weights`` (N, 64) reach, plus the windows' MSE on
@@ -372,9 +369,7 @@ def fit_clip_wplus(model, windows: np.ndarray, starts: list[int], quats: np.ndar
     the loss fits each window where it counts and makes neighbours agree at the seams. Only the
     ``active`` (N,) bool windows move; the others enter the blend as ``fixed`` (N, E, 4, 64) raw
     outputs (needed when some are inactive). ``ref_error`` > 0: a window whose first error is below
-    it (cm) steps less, in proportion (down to a tenth). ``budget_s``: stop before the step that
-    would end past that many seconds (judged by the mean step so far; the first step always runs),
-    so ``steps`` is then a ceiling. Returns W+ (N, L, D)."""
+    it (cm) steps less, in proportion (down to a tenth). Returns W+ (N, L, D)."""
     from modi.nn.encoder import prepare_input
 
     j, norm, sk = model.skeleton.num_joints, model.normalizer, model.skeleton
@@ -399,12 +394,8 @@ def fit_clip_wplus(model, windows: np.ndarray, starts: list[int], quats: np.ndar
     delta = torch.zeros_like(w0, requires_grad=True)
     scale = torch.ones(len(w0), 1, 1)
     opt = torch.optim.Adam([delta], lr=lr)
-    t0 = time.perf_counter()
     with torch.enable_grad():
         for step in range(steps):
-            spent = time.perf_counter() - t0
-            if budget_s is not None and step > 0 and spent * (step + 1) / step > budget_s:
-                break
             pred = model.latent_synthesis(w0 + scale * delta)
             q = norm.denormalize(pred)[:, :j].permute(0, 3, 1, 2)  # (n, 64, J, 4)
             sign = torch.where((q.detach() * ref[idx_on]).sum(-1, keepdim=True) < 0, -1.0, 1.0)
@@ -425,9 +416,10 @@ def fit_clip_wplus(model, windows: np.ndarray, starts: list[int], quats: np.ndar
 
 
 def default_steps(n_windows: int) -> int:
-    """Refinement steps of a clip cut into ``n_windows`` windows when none are asked for: the cost of
-    a step grows with the windows, so a short clip gets more of them (one window: 2, else 1)."""
-    return max(RECON_STEPS, RECON_STEP_BUDGET // max(1, int(n_windows)))
+    """Refinement steps of a clip cut into ``n_windows`` windows when none are asked for (the same
+    on every machine): RECON_ONE_WINDOW_STEPS for one window, else RECON_CLIP_STEPS. A step costs
+    about the same per second of motion at any length (a window every 32 frames)."""
+    return RECON_ONE_WINDOW_STEPS if int(n_windows) <= 1 else RECON_CLIP_STEPS
 
 
 def reconstruct_rep(model, encoder, rep: np.ndarray, steps: int | None = None, stride: int | None = None,
@@ -442,9 +434,7 @@ def reconstruct_rep(model, encoder, rep: np.ndarray, steps: int | None = None, s
     weights that skip ``trim`` edge frames (:func:`blend_weights`). ``root`` 'input' keeps the
     input's root trajectory (ground velocity, height) exactly and takes the pose (every rotation,
     the root's included) and the contacts from the generator; 'model' takes the root from the
-    generator too. None takes the RECON_* defaults (``steps``: :func:`default_steps` for one window;
-    for several, as many as RECON_FIT_S_PER_10S seconds per 10 s of motion allow, up to
-    RECON_MAX_STEPS)."""
+    generator too. None takes the RECON_* defaults (``steps``: :func:`default_steps`)."""
     if root not in ("input", "model"):
         raise ValueError(f"root must be 'input' or 'model', got {root!r}")
     stride = RECON_STRIDE if stride is None else int(stride)
@@ -459,15 +449,12 @@ def reconstruct_rep(model, encoder, rep: np.ndarray, steps: int | None = None, s
     padded = pad_rep(rep, j)
     quats = np.ascontiguousarray(np.moveaxis(padded[:j], -1, 0))
     starts = window_starts(padded.shape[-1], WIN, stride)
-    budget = None
-    if steps is None and len(starts) > 1:
-        steps, budget = RECON_MAX_STEPS, RECON_FIT_S_PER_10S * t / 300.0  # 10 s at 30 fps
     steps = default_steps(len(starts)) if steps is None else int(steps)
     windows = np.stack([padded[..., s:s + WIN] for s in starts])
     weights = blend_weights(starts, t, padded.shape[-1], trim)
     w = invert(model, torch.as_tensor(windows).float(), encoder)
     if steps > 0 and min_error <= 0:  # every window refined: no need to decode the encoder's W+ first
-        w = fit_clip_wplus(model, windows, starts, quats, weights, w, steps, lr, ref_error=ref_error, budget_s=budget)
+        w = fit_clip_wplus(model, windows, starts, quats, weights, w, steps, lr, ref_error=ref_error)
         outs = model.synthesize_raw(w, fast=True).cpu().double().numpy()
     else:
         outs = model.synthesize_raw(w, fast=True).cpu().double().numpy()
@@ -476,7 +463,7 @@ def reconstruct_rep(model, encoder, rep: np.ndarray, steps: int | None = None, s
             active = (err * weights).sum(1) / np.maximum(weights.sum(1), 1e-12) > min_error
             if active.any():
                 w = fit_clip_wplus(model, windows, starts, quats, weights, w, steps, lr, active=active, fixed=outs,
-                                   ref_error=ref_error, budget_s=budget)
+                                   ref_error=ref_error)
                 outs[active] = model.synthesize_raw(w[torch.as_tensor(active)], fast=True).cpu().double().numpy()
     out = _crossfade_windows(outs, starts, weights, padded.shape[-1], j)
     if root == "input":

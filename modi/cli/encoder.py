@@ -28,9 +28,8 @@ from modi.cli.options import (
 from modi.errors import ModiError
 
 TASK_MASK = {"complete": "prefix", "inbetween": "inbetween"}
-INVERT_STEPS, INVERT_STRIDE = 1, 32  # shown in --help; the values are modi.apps.clips.RECON_STEPS / RECON_STRIDE
-INVERT_ONE_WINDOW_STEPS = 2  # modi.apps.clips.default_steps(1)
-INVERT_FIT_S, INVERT_MAX_STEPS = 0.7, 8  # modi.apps.clips.RECON_FIT_S_PER_10S / RECON_MAX_STEPS
+# shown in --help (modi.apps.clips.RECON_CLIP_STEPS, RECON_ONE_WINDOW_STEPS, RECON_STRIDE)
+INVERT_STEPS, INVERT_ONE_WINDOW_STEPS, INVERT_STRIDE = 6, 2, 32
 
 
 def _clean_errors(fn):
@@ -288,9 +287,7 @@ def register(sub) -> None:
              "generator's).")
     p.add_argument("--steps", type=count, default=None,
                    help=f"Adam steps refining all windows together (0: the encoder alone; default: "
-                        f"{INVERT_ONE_WINDOW_STEPS} for a clip of up to 64 frames, else as many as "
-                        f"{INVERT_FIT_S:g} s per 10 s of motion allow, {INVERT_STEPS} to {INVERT_MAX_STEPS}: "
-                        f"a faster CPU refines more; give N for the same result everywhere)")
+                        f"{INVERT_ONE_WINDOW_STEPS} for a clip of up to 64 frames, else {INVERT_STEPS})")
     p.add_argument("--stride", type=int_in(1, 64), default=None,
                    help=f"frames between window starts (default: {INVERT_STRIDE})")
     p.add_argument("--root", choices=["input", "model"], default="input",

@@ -136,11 +136,10 @@ def test_invert_and_eval_clips_commands(tiny, tmp_path, capsys):
 
 
 def test_one_window_clips_get_the_step_budget(tiny):
-    """A clip of one window is refined for default_steps(1) = 2 steps (longer clips take as many
-    as their time budget allows); encode_window is that one-window path and returns the W+
-    reconstruct_clip used."""
+    """A clip of one window is refined for default_steps(1) = 2 steps, a longer one for 6;
+    encode_window is that one-window path and returns the W+ reconstruct_clip used."""
     model, enc = tiny["model"], tiny["enc"]
-    assert (apps.default_steps(1), apps.default_steps(2), apps.default_steps(9)) == (2, 1, 1)
+    assert (apps.default_steps(1), apps.default_steps(2), apps.default_steps(9)) == (2, 6, 6)
     clip = walk(model, 64)
     rep = apps.to_rep(clip)
     _, w_default, starts, _ = apps.reconstruct_rep(model, enc, rep, root="model")
@@ -154,35 +153,19 @@ def test_one_window_clips_get_the_step_budget(tiny):
     np.testing.assert_allclose(w, w_two[0].numpy(), atol=1e-6)
     with pytest.raises(ValueError, match="64-frame window"):
         apps.encode_window(model, enc, rep[..., :40])
+    longer = apps.to_rep(walk(model, 130))  # four windows: the same six steps on every machine
+    _, w_long, starts, _ = apps.reconstruct_rep(model, enc, longer, root="model")
+    _, w_six, _, _ = apps.reconstruct_rep(model, enc, longer, steps=6, root="model")
+    assert len(starts) > 1
+    torch.testing.assert_close(w_long, w_six)
 
 
 def test_help_shows_the_library_defaults():
     from modi.cli import encoder as cli_encoder
 
-    assert (cli_encoder.INVERT_STEPS, cli_encoder.INVERT_STRIDE) == (apps.RECON_STEPS, apps.RECON_STRIDE)
-    assert cli_encoder.INVERT_ONE_WINDOW_STEPS == apps.default_steps(1)
-    assert (cli_encoder.INVERT_FIT_S, cli_encoder.INVERT_MAX_STEPS) == (apps.RECON_FIT_S_PER_10S, apps.RECON_MAX_STEPS)
-
-
-def test_a_time_budget_caps_the_joint_steps(tiny):
-    """fit_clip_wplus with budget_s stops before a step that would end past it (the first always
-    runs): no time gives exactly one step, an ample one the full count."""
-    model, enc = tiny["model"], tiny["enc"]
-    rep = apps.to_rep(walk(model, 130, seed=5))
-    j = model.skeleton.num_joints
-    padded = apps.pad_rep(rep, j)
-    starts = apps.window_starts(padded.shape[-1])
-    windows = np.stack([padded[..., s:s + apps.WIN] for s in starts])
-    quats = np.ascontiguousarray(np.moveaxis(padded[:j], -1, 0))
-    weights = apps.blend_weights(starts, rep.shape[-1], padded.shape[-1], apps.RECON_TRIM)
-    w = apps.invert(model, torch.as_tensor(windows).float(), enc)
-
-    def fit(steps, budget):
-        return apps.fit_clip_wplus(model, windows, starts, quats, weights, w, steps, budget_s=budget)
-
-    torch.testing.assert_close(fit(5, 0.0), fit(1, None))
-    torch.testing.assert_close(fit(3, 1e9), fit(3, None))
-    assert not torch.allclose(fit(3, None), fit(1, None))
+    assert (cli_encoder.INVERT_STEPS, cli_encoder.INVERT_ONE_WINDOW_STEPS, cli_encoder.INVERT_STRIDE) == (
+        apps.RECON_CLIP_STEPS, apps.RECON_ONE_WINDOW_STEPS, apps.RECON_STRIDE)
+    assert (apps.default_steps(1), apps.default_steps(5)) == (apps.RECON_ONE_WINDOW_STEPS, apps.RECON_CLIP_STEPS)
 
 
 def test_unseen_real_walk_reconstructs_within_bounds(bandai_dir):
