@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     try:
         t = time.perf_counter()
-        session = Session(Model.load(resolve_checkpoint(args.ckpt)), embed_server=False)
+        session = Session(Model.load(resolve_checkpoint(args.ckpt)), embed_server=False, write_shipped_cache=True)
         res = session.build_map(MapRequest(args.n, args.method, args.k, args.space), _Ctx())
         print(f"map cache ({args.method}, n={args.n}, k={args.k}) in {res.cache_path or '?'} "
               f"after {time.perf_counter() - t:.1f} s{' (already cached)' if res.from_cache else ''}")

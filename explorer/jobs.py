@@ -72,13 +72,19 @@ def rest_pose(model) -> np.ndarray:
 
 def cache_dirs(ckpt_path: str | None) -> list[Path]:
     """Where map caches are read (in order): assets/ for a checkpoint inside assets/, then
-    $MODI_EXPLORER_CACHE or ~/.cache/modi-explorer."""
+    $MODI_EXPLORER_CACHE or ~/.cache/modi-explorer. New caches go to the last (``write_dirs``)."""
     user = Path(os.environ.get("MODI_EXPLORER_CACHE") or Path.home() / ".cache" / "modi-explorer")
     dirs = []
     shipped = asset_dir()
     if ckpt_path and Path(ckpt_path).resolve().parent == shipped.resolve():
         dirs.append(shipped)
     return dirs + [user]
+
+
+def write_dirs(dirs: list[Path], shipped: bool = False) -> list[Path]:
+    """Where a new cache may go: the user's cache, and assets/ only when ``shipped`` (what
+    ``explorer.build_cache`` asks for), so a session never writes into the installed package."""
+    return dirs if shipped else [d for d in dirs if d.resolve() != asset_dir().resolve()]
 
 
 def writable_cache_dir(dirs: list[Path]) -> Path:
@@ -333,7 +339,7 @@ class EmbedServer:
 class Session:
     """Model + last motion + embedding server, shared by the worker's jobs."""
 
-    def __init__(self, model=None, embed_server: bool = True):
+    def __init__(self, model=None, embed_server: bool = True, write_shipped_cache: bool = False):
         from .imports import ClipCache, EncoderCache
 
         self.model = model
@@ -344,6 +350,7 @@ class Session:
         self.clips = ClipCache()
         self.encoders = EncoderCache()
         self.pin_pace = None  # explorer.pin_jobs.RefitPace, made by the first pin job
+        self.write_shipped_cache = write_shipped_cache  # maps of a checkpoint in assets/ go there
 
     def require_model(self):
         if self.model is None:
@@ -512,7 +519,7 @@ class Session:
             data = self._embed_map(model, n, method, k, space, motion, ctx)
             if data is None:
                 return cancelled_marker()
-            where = str(writable_cache_dir(dirs))
+            where = str(writable_cache_dir(write_dirs(dirs, self.write_shipped_cache)))
             save_cached_map(where, key, data)
         if motion is None:
             ctx.post(MapResult(data, "final", True, from_cache, where, motion_pending=True), "map")  # usable now
@@ -527,7 +534,7 @@ class Session:
         """compute_map_motion, then cache it (None when cancelled)."""
         motion = compute_map_motion(model, n, clf, note, digest, mkey, ctx)
         if motion is not None:
-            save_map_motion(writable_cache_dir(dirs), mkey, motion)
+            save_map_motion(writable_cache_dir(write_dirs(dirs, self.write_shipped_cache)), mkey, motion)
         return motion
 
     def _embed_map(self, model, n: int, method: str, k: int, space: str, motion, ctx) -> MapData | None:

@@ -388,3 +388,21 @@ def test_build_cache_writes_the_map_cache(tiny_ckpt, cache_dir, capsys):
     assert main(["--ckpt", str(tiny_ckpt), "--n", "64", "--method", "pca", "--k", "3"]) == 0
     assert "map cache (pca, n=64, k=3)" in capsys.readouterr().out
     assert list(cache_dir.glob("map-pca-n64-k3-*.npz"))
+
+
+def test_a_session_never_writes_into_the_shipped_assets(cache_dir):
+    """The shipped generator lives in assets/: its maps are read from there, but a session writes
+    new ones to the user's cache; only explorer.build_cache (write_shipped_cache) writes assets/."""
+    from explorer.jobs import Session, cache_dirs, write_dirs
+    from explorer.requests import MapRequest
+    from modi import asset_dir, load_model
+
+    model = load_model()
+    dirs = cache_dirs(model.path)
+    assert dirs[0].resolve() == asset_dir().resolve() and write_dirs(dirs, shipped=True) == dirs
+    assert asset_dir().resolve() not in [d.resolve() for d in write_dirs(dirs)]
+    before = sorted(p.name for p in asset_dir().iterdir())
+    res = Session(model, embed_server=False).build_map(MapRequest(24, "pca", 3), _Ctx())
+    assert res.stage == "final" and not res.from_cache and Path(res.cache_path) == cache_dir
+    assert sorted(p.name for p in asset_dir().iterdir()) == before
+    assert sorted(p.name.split("-")[1] for p in cache_dir.glob("map-*n24*.npz")) == ["motion", "pca"]
