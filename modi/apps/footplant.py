@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from modi.apps.footik import two_bone_positions
+from modi.motion.retarget import children_of, subtree
 from modi.motion.skeleton import Skeleton
 
 # state (B, 2 feet, STATE_SIZE): what the next frame needs of the past
@@ -91,15 +92,6 @@ def plant_step(st: np.ndarray, ankle: np.ndarray, toe: np.ndarray, on: np.ndarra
     return ankle + weight[..., None] * shift, weight
 
 
-def _descendants(skeleton: Skeleton, joint: int) -> list[int]:
-    out, todo = [], [joint]
-    while todo:
-        j = todo.pop()
-        out.append(j)
-        todo.extend(int(c) for c in skeleton.children(j))
-    return out
-
-
 def plant_feet(joints: np.ndarray, contacts: np.ndarray, skeleton: Skeleton, state: np.ndarray | None = None,
                threshold: float = 0.5, blend_out: int = BLEND_OUT,
                blend_in: int = BLEND_IN) -> tuple[np.ndarray, np.ndarray]:
@@ -117,17 +109,17 @@ def plant_feet(joints: np.ndarray, contacts: np.ndarray, skeleton: Skeleton, sta
     goal, weight = np.empty((b, t, 2, 3)), np.zeros((b, t, 2))
     for f in range(t):
         goal[:, f], weight[:, f] = plant_step(st, out[:, f, feet], out[:, f, toes], on[:, f], blend_out, blend_in)
-    par = skeleton.parents
+    par, kids = skeleton.parents, children_of(skeleton.parents)
     for side, ankle in enumerate(feet):
         knee = int(par[ankle])
         hip = int(par[knee]) if knee >= 0 else -1
         moved = weight[..., side] > 0
         if hip < 0 or not moved.any():
             continue
-        a, k, c = out[moved][:, hip], out[moved][:, knee], out[moved][:, ankle]
-        new_knee, new_ankle = two_bone_positions(a, k, c, goal[..., side, :][moved])
-        rows = out[moved]
+        rows = out[moved]  # (n, J, 3) the frames this foot's pin moves
+        new_knee, new_ankle = two_bone_positions(rows[:, hip], rows[:, knee], rows[:, ankle], goal[..., side, :][moved])
+        shift = new_ankle - rows[:, ankle]
         rows[:, knee] = new_knee
-        rows[:, _descendants(skeleton, ankle)] += (new_ankle - c)[:, None]
+        rows[:, subtree(kids, ankle)] += shift[:, None]
         out[moved] = rows
     return out.astype(joints.dtype), st

@@ -15,6 +15,7 @@ import torch
 
 from modi.apps.endless import KEPT, STEP, MotionStream, mean_speed, seam_jumps
 from modi.apps.inversion import joint_speed_stats
+from modi.evaluation.metrics import contact_speeds
 
 WALKER_M_S = 0.5
 FPS = 30.0
@@ -97,12 +98,9 @@ def _feet_measures(skeleton, joints_cm: np.ndarray, contacts: np.ndarray, seams:
     jump = np.linalg.norm(np.diff(v, axis=1), axis=-1)  # (B, T-2, J): v(t) -> v(t+1)
     legs = jump[:, :, _leg_joints(skeleton)].max(-1)
     at_seams = np.stack([jump[:, s - 2:s].max(axis=(1, 2)) for s in seams], 1)
-    skate = []
-    for side, (foot, toe) in enumerate(zip(skeleton.feet, skeleton.toes)):
-        both = (contacts[:, 1:, side] > 0.5) & (contacts[:, :-1, side] > 0.5)
-        planted_point = np.minimum(np.linalg.norm(v[:, :, foot], axis=-1), np.linalg.norm(v[:, :, toe], axis=-1))
-        skate.append(planted_point[both] * FPS)
-    skate = np.concatenate(skate)
+    feet, toes = list(skeleton.feet), list(skeleton.toes)
+    skate = contact_speeds(joints_cm[:, :, feet] / 100, contacts[..., :2], FPS, horizontal=False,
+                           toe_pos=joints_cm[:, :, toes] / 100)
     return {"seams": int(at_seams.size), "seams_above_p99": int((at_seams > p99).sum()),
             "leg_frames_above_p99": round(float((legs > p99).mean()), 5),
             "contact_skate_cm_s_mean": round(float(skate.mean()), 3) if skate.size else None,

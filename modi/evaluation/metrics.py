@@ -13,7 +13,7 @@ from scipy import linalg
 
 from modi.errors import ModiError
 
-__all__ = ["fid", "kid", "precision_recall", "diversity", "multimodality", "foot_skate"]
+__all__ = ["fid", "kid", "precision_recall", "diversity", "multimodality", "foot_skate", "contact_speeds"]
 
 _CHUNK = 2048  # rows per distance-matrix block
 _KID_FULL_GRAM = 3072 ** 2  # largest N·N for which KID precomputes the full kernel matrices
@@ -181,13 +181,21 @@ def multimodality(feat, labels, n_pairs: int = 20, seed: int = 0) -> float:
 
 def foot_skate(foot_pos, contact, fps: float = 30.0, threshold: float = 0.5,
                horizontal: bool = True, toe_pos=None) -> float:
-    """Mean foot speed (cm/s) while the foot is labelled in contact.
+    """Mean foot speed (cm/s) while the foot is labelled in contact (:func:`contact_speeds`).
+    Returns 0.0 when no pair is in contact."""
+    speeds = contact_speeds(foot_pos, contact, fps, threshold, horizontal, toe_pos)
+    return float(speeds.mean()) if speeds.size else 0.0
+
+
+def contact_speeds(foot_pos, contact, fps: float = 30.0, threshold: float = 0.5,
+                   horizontal: bool = True, toe_pos=None) -> np.ndarray:
+    """Foot speeds (cm/s) of every (foot, frame) pair labelled in contact, flat (N,).
 
     foot_pos (B, T, F, 3) in metres, Y-up (F = 2 feet); contact (B, T, F) bool or in [0, 1].
     speed(t) = ‖p(t) − p(t−1)‖·fps·100 for t ≥ 1, using only the horizontal (x, z) components
     when horizontal=True. With toe_pos (B, T, F, 3) a foot's speed is the slower of its ankle and
     its toe: the planted point (a stance rolls from heel to toe). A (foot, t) pair counts when
-    contact > threshold at BOTH t−1 and t. Returns 0.0 when no pair is in contact.
+    contact > threshold at BOTH t−1 and t.
     """
     p = np.asarray(foot_pos, dtype=np.float64)
     c = np.asarray(contact, dtype=np.float64)
@@ -195,12 +203,12 @@ def foot_skate(foot_pos, contact, fps: float = 30.0, threshold: float = 0.5,
         raise ModiError(f"foot_skate: expected foot_pos (B,T,F,3) and contact (B,T,F), "
                         f"got {p.shape} and {c.shape}")
     if p.shape[1] < 2:
-        return 0.0
+        return np.zeros(0)
     speed = _speed(p, fps, horizontal)
     if toe_pos is not None:
         speed = np.minimum(speed, _speed(np.asarray(toe_pos, dtype=np.float64).reshape(p.shape), fps, horizontal))
     on = (c[:, 1:] > threshold) & (c[:, :-1] > threshold)
-    return float(speed[on].mean()) if on.any() else 0.0
+    return speed[on]
 
 
 def _speed(p: np.ndarray, fps: float, horizontal: bool) -> np.ndarray:
