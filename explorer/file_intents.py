@@ -84,8 +84,8 @@ class FileIntents:
         if stream is not None and stream.known < h.motion.n_frames:
             stream = None  # not continued yet: the stream holds less than the window shown
         raw = None if stream is None else stream.raw.astype(np.float32)  # everything played so far and ahead
-        clean = bool(h.motion.spec.get("clean_feet")) and h.motion.feet is not None  # (pinned motions come cleaned)
-        h.worker.submit_request(ExportRequest(str(path), int(index), h.motion.batch, raw, clean))
+        planted = h.motion.feet is not None  # shown planted: the BVH gets modi's clean-up (a pinned batch has it)
+        h.worker.submit_request(ExportRequest(str(path), int(index), h.motion.batch, raw, planted))
 
     def export_video(self, path, frames: int = VIDEO_FRAMES.default, size=VIDEO_SIZE) -> None:
         """Record in a child process through the headless path (the window keeps running)."""

@@ -320,15 +320,15 @@ def compute_motion(model, spec: dict, batch_size: int = 32, progress=None, direc
                               for f in ("raw", "quats", "root", "contacts", "joints")])
     from .pin_jobs import spec_pins
 
-    feet = None  # clean feet: a pinned motion gets modi's clean-up before its pins, others are planted
-    if spec.get("clean_feet") and spec_pins(spec):
+    feet, pinned = None, bool(spec_pins(spec))
+    if spec.get("clean_feet") and pinned:  # clean feet: modi's clean-up before the pins
         from modi import clean_batch
 
         batch = clean_batch(model, batch)
     batch = _pinned(model, spec, batch)
     joints = np.asarray(batch.joints, np.float32)
     contacts = np.asarray(batch.contacts, np.float32)
-    if spec.get("clean_feet") and not spec_pins(spec):
+    if spec.get("clean_feet") and not pinned:  # ... else planted frame by frame (endless goes on from feet)
         joints, feet = planted(model, joints, contacts)
     scores = {}
     if score_attrs:
@@ -357,8 +357,7 @@ def planted(model, joints: np.ndarray, contacts: np.ndarray) -> tuple[np.ndarray
     (modi.apps.footplant), and the planting's state at frame MotionStream.KEPT, where endless
     playback continues the window: its continuations pick the feet up from there, so no pin jumps
     at a hand-over."""
-    from modi import MotionStream
-    from modi import plant_feet
+    from modi import MotionStream, plant_feet
 
     kept = min(MotionStream.KEPT, joints.shape[1])
     head, feet = plant_feet(joints[:, :kept], contacts[:, :kept], model.skeleton)

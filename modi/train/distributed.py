@@ -23,9 +23,6 @@ TIMEOUT_ENV = "MODI_DIST_TIMEOUT"
 DEFAULT_TIMEOUT_S = 600.0  # longer than rank 0 ever spends writing a checkpoint and samples
 
 
-_joined = False  # this process joined a process group (a torchrun rank)
-
-
 class RanksLost(ModiError):
     """A collective failed: another rank of the run died or stopped answering."""
 
@@ -45,8 +42,6 @@ class Distributed:
         if self.world > 1 and not torch.distributed.is_initialized():
             backend = "nccl" if device.type == "cuda" else "gloo"
             torch.distributed.init_process_group(backend, timeout=timedelta(seconds=self.timeout))
-            global _joined
-            _joined = True
 
     @property
     def main(self) -> bool:
@@ -139,10 +134,9 @@ def leave_process(code: int) -> int:
     """A process's last act (``modi.cli.run`` calls it). A torchrun rank takes its process group down, flushes its
     output and exits with ``code`` at once, skipping the interpreter teardown that races gloo's
     threads; any other process gets ``code`` back."""
-    if not _joined:
+    if not torch.distributed.is_initialized():
         return code
-    if torch.distributed.is_initialized():
-        torch.distributed.destroy_process_group()
+    torch.distributed.destroy_process_group()
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)
